@@ -1,0 +1,34 @@
+# dronet-collect: the README's two commands are `make test` and `make demo`.
+# Both are self-sufficient on a fresh machine with Python 3.11 and the package registries.
+
+PYTHON ?= python3
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+
+.PHONY: test check lint typecheck boundaries pytest system-deps clean
+
+## test: install everything a fresh machine lacks, then run every gate
+test: system-deps $(STAMP)
+	@echo "== ruff ==" && $(BIN)/ruff check . && $(BIN)/ruff format --check .
+	@echo "== mypy --strict ==" && $(BIN)/mypy
+	@echo "== import boundaries (import-linter) ==" && $(BIN)/lint-imports
+	@echo "== pytest ==" && $(BIN)/pytest
+
+## check: the fast gates only (no system packages, no slow tests)
+check: $(STAMP)
+	$(BIN)/ruff check . && $(BIN)/ruff format --check . && $(BIN)/mypy && $(BIN)/lint-imports
+	$(BIN)/pytest -m "not slow" -q
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip
+	$(BIN)/python -m pip install -q -e '.[test]'
+	touch $(STAMP)
+
+## system-deps: Debian packages the tests need (Chromium for the GUI tests), when run as root
+system-deps:
+	@bash scripts/install-system-deps.sh
+
+clean:
+	rm -rf $(VENV) .mypy_cache .ruff_cache .pytest_cache

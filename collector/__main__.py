@@ -1,0 +1,5 @@
+"""``python -m collector`` runs the ``dronet-collect`` command."""
+
+from collector.cli import main
+
+main()

@@ -1,0 +1,8 @@
+"""Adapter. ``dronet-collect`` sub-commands of the dataset stage (``build``, ``export``,
+``browse``)."""
+
+from __future__ import annotations
+
+import typer
+
+app = typer.Typer()

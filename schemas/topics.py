@@ -1,0 +1,47 @@
+"""Pure. MCAP topic names, schema names and metadata record names (DESIGN §4).
+
+One MCAP file per acquisition. ``log_time`` is the host receive time (int ns since the Unix
+epoch); ``publish_time`` is the device time derived from GPIO ticks (int ns since tick 0 of the
+epoch).
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+# ------------------------------------------------------------------------------------ topics
+CAMERA_IMAGE: Final = "/camera/image"  # foxglove.CompressedImage (protobuf), the JPEG as received
+CAMERA_FRAME: Final = "/camera/frame"  # dronet.CameraFrame (jsonschema)
+STM32_PREFIX: Final = "/stm32/"  # + LogConfig name, dronet.LogBlock.<name> (jsonschema)
+STM32_POSE: Final = "/stm32/pose"  # foxglove.FrameTransform (protobuf), world -> drone
+SYNC_MATCH: Final = "/sync/match"  # dronet.SyncMatch (jsonschema)
+COLLECTOR_LOG: Final = "/collector/log"  # foxglove.Log (protobuf)
+
+# ------------------------------------------------------------------------------- schema names
+SCHEMA_COMPRESSED_IMAGE: Final = "foxglove.CompressedImage"
+SCHEMA_FRAME_TRANSFORM: Final = "foxglove.FrameTransform"
+SCHEMA_LOG: Final = "foxglove.Log"
+SCHEMA_CAMERA_FRAME: Final = "dronet.CameraFrame"
+SCHEMA_LOG_BLOCK_PREFIX: Final = "dronet.LogBlock."  # + LogConfig name
+SCHEMA_SYNC_MATCH: Final = "dronet.SyncMatch"
+
+# ------------------------------------------------------------------------ frame ids (Foxglove)
+FRAME_WORLD: Final = "world"
+FRAME_DRONE: Final = "drone"
+FRAME_CAMERA: Final = "camera"
+
+# ------------------------------------------------------------------------ metadata records
+META_ACQUISITION: Final = "acquisition"  # characteristics, see schemas.acquisition
+META_COLLECTOR: Final = "collector"  # version, URIs, log config, camera protocol
+META_SYNC: Final = "sync"  # tick period, drift, latency, epochs
+META_EMULATOR: Final = "emulator"  # seed, scenario; only when emulated
+
+
+def log_block_topic(block_name: str) -> str:
+    """Topic of one STM32 log block: ``log_block_topic("range") == "/stm32/range"``."""
+    return STM32_PREFIX + block_name
+
+
+def log_block_schema(block_name: str) -> str:
+    """Schema name of one log block: ``"dronet.LogBlock.range"``."""
+    return SCHEMA_LOG_BLOCK_PREFIX + block_name

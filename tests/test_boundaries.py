@@ -1,0 +1,86 @@
+"""The import-boundary gate: it passes on the tree, and fails on a deliberate violation."""
+
+from __future__ import annotations
+
+import ast
+import os
+import shutil
+import subprocess
+import sys
+import tomllib
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("schemas", "firmware_stubs", "collector", "labeling")
+LINT_IMPORTS = Path(sys.executable).with_name("lint-imports")
+
+
+def _contracts() -> list[dict[str, object]]:
+    config = tomllib.loads((ROOT / "pyproject.toml").read_text())
+    contracts: list[dict[str, object]] = config["tool"]["importlinter"]["contracts"]
+    return contracts
+
+
+def _pure_modules_declared() -> set[str]:
+    """Modules whose docstring starts with "Pure"."""
+    found = set()
+    for package in PACKAGES:
+        for path in (ROOT / package).rglob("*.py"):
+            doc = ast.get_docstring(ast.parse(path.read_text())) or ""
+            if doc.startswith("Pure"):
+                module = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+                found.add(module.removesuffix(".__init__"))
+    return found
+
+
+def _copy_tree(tmp_path: Path) -> Path:
+    for package in PACKAGES:
+        shutil.copytree(ROOT / package, tmp_path / package)
+    shutil.copy(ROOT / "pyproject.toml", tmp_path / "pyproject.toml")
+    return tmp_path
+
+
+def _lint(tree: Path) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    return subprocess.run(
+        [str(LINT_IMPORTS), "--no-cache"],
+        cwd=tree,
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+
+
+def test_every_declared_pure_module_is_in_the_contract() -> None:
+    (pure,) = [c for c in _contracts() if c["name"] == "pure modules do no I/O"]
+    listed = set(pure["source_modules"])  # type: ignore[call-overload]
+    assert _pure_modules_declared() <= listed, "add new pure modules to pyproject's contract"
+    assert listed <= _pure_modules_declared(), "a listed module no longer says it is pure"
+
+
+def test_the_tree_passes(tmp_path: Path) -> None:
+    result = _lint(_copy_tree(tmp_path))
+    assert result.returncode == 0, result.stdout + result.stderr
+
+
+@pytest.mark.parametrize(
+    ("module", "line", "contract"),
+    [
+        ("firmware_stubs/__init__.py", "import labeling.errors", "meet only through files"),
+        ("labeling/__init__.py", "import collector.errors", "meet only through files"),
+        ("schemas/topics.py", "import collector", "imports no other project package"),
+        ("schemas/wire.py", "import socket", "pure modules do no I/O"),
+        ("schemas/overrides.py", "import mcap", "pure modules do no I/O"),
+    ],
+)
+def test_a_violation_fails(tmp_path: Path, module: str, line: str, contract: str) -> None:
+    tree = _copy_tree(tmp_path)
+    path = tree / module
+    path.write_text(path.read_text() + f"\n{line}  # deliberate violation\n")
+    result = _lint(tree)
+    assert result.returncode != 0
+    assert contract in result.stdout
+    assert "BROKEN" in result.stdout
