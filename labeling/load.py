@@ -1,0 +1,315 @@
+"""Adapter. Reads our MCAP acquisitions (DESIGN §4) into per-acquisition frame tables.
+
+A directory of ``<acquisition_id>.mcap`` files (the recorder's output) becomes a list of
+:class:`Acquisition`: its characteristics, its metadata records and a frame table (one row per
+``/sync/match`` message joined with its ``/camera/frame``). JPEGs are not loaded with the table;
+:func:`iter_jpegs` streams them in log order and :class:`JpegReader` fetches one by ``frame_seq``
+(one chunk read, through the file's chunk index).
+
+Every way a file can be unusable is a one-line :class:`~labeling.errors.DatasetError` naming the
+file and what to do: not an MCAP, truncated (``dronet-collect recover``), not ours (no camera
+channels), not synchronised (``dronet-collect resync``), an empty directory.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import IO, Any
+
+import numpy as np
+import pandas as pd
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from google.protobuf.message import DecodeError
+from mcap.exceptions import McapError
+from mcap.reader import McapReader, make_reader
+from mcap.summary import Summary
+
+from labeling.errors import DatasetError
+from schemas import topics
+from schemas.acquisition import Characteristics
+from schemas.errors import ConfigError
+from schemas.overrides import OVERRIDES_SUFFIX, Overrides, parse_overrides
+
+MCAP_SUFFIX = ".mcap"
+REQUIRED_TOPICS = (topics.CAMERA_IMAGE, topics.CAMERA_FRAME)
+
+# Columns of Acquisition.frames, in order. Nullable integers (pandas Int64) where /sync/match
+# allows null (unmatched frames).
+FRAME_COLUMNS = (
+    "frame_seq",  # int64, 0-based order of arrival
+    "tick",  # int64, the image's trailer tick
+    "epoch",  # int64
+    "frame_status",  # str, /camera/frame decode status ("ok", "truncated", ...)
+    "size_bytes",  # int64, JPEG bytes
+    "host_receive_ns",  # int64, = log_time of the /camera/image message
+    "matched",  # bool
+    "t_exposure_ns",  # int64, device clock
+    "t_state_ns",  # Int64
+    "residual_ns",  # Int64
+    "range_mm",  # Int64
+    "range_status",  # Int64
+    "yaw_rate_cmd_dps",  # float64 (NaN when unmatched), ctrltarget.yaw
+    "controller_yaw_rate_dps",  # float64
+    "x_m",
+    "y_m",
+    "z_m",
+    "yaw_deg",
+)
+_NULLABLE_INT = ("t_state_ns", "residual_ns", "range_mm", "range_status")
+_FLOATS = ("yaw_rate_cmd_dps", "controller_yaw_rate_dps", "x_m", "y_m", "z_m", "yaw_deg")
+
+
+@dataclass(frozen=True, slots=True)
+class Acquisition:
+    """One recording: who/what/where, its metadata records and its frame table (no JPEGs)."""
+
+    acquisition_id: str  # the MCAP file stem
+    path: Path
+    characteristics: Characteristics
+    metadata: Mapping[str, Mapping[str, str]]  # record name -> str map
+    frames: pd.DataFrame  # FRAME_COLUMNS, sorted by frame_seq
+    overrides: Overrides | None  # the <id>.overrides.json sidecar, when present
+
+    @property
+    def emulated(self) -> bool:
+        return topics.META_EMULATOR in self.metadata
+
+
+def find_recordings(path: Path) -> list[Path]:
+    """The ``*.mcap`` files of a directory (sorted), or ``[path]`` for a single file."""
+    if not path.exists():
+        raise DatasetError(
+            f"no such file or directory {str(path)!r}; pass a directory of recordings"
+        )
+    if path.is_file():
+        return [path]
+    found = sorted(p for p in path.iterdir() if p.suffix == MCAP_SUFFIX and p.is_file())
+    if not found:
+        raise DatasetError(
+            f"no recordings (*.mcap) in {str(path)!r}; record some with `dronet-collect record`"
+            " or `dronet-collect demo`"
+        )
+    return found
+
+
+def load_recordings(path: Path) -> list[Acquisition]:
+    """Every acquisition of a directory (or one file), frame tables only."""
+    return [load_acquisition(p) for p in find_recordings(path)]
+
+
+def _open_reader(stream: IO[bytes], path: Path) -> tuple[McapReader, Summary]:
+    """A seeking reader and the file's summary; our errors for foreign or broken files."""
+    try:
+        reader = make_reader(stream)
+    except (McapError, struct.error, ValueError, EOFError) as err:
+        raise DatasetError(
+            f"{str(path)!r} is not an MCAP file ({err}); pass recordings made by "
+            "`dronet-collect record`"
+        ) from err
+    try:
+        summary = reader.get_summary()
+    except (McapError, struct.error, ValueError, EOFError, OSError) as err:
+        raise DatasetError(
+            f"recording {str(path)!r} is truncated or damaged ({err}); salvage it with "
+            f"`dronet-collect recover {path}`"
+        ) from err
+    if summary is None:
+        raise DatasetError(
+            f"recording {str(path)!r} has no summary section (not finished cleanly); rebuild its "
+            f"index with `dronet-collect recover {path}`"
+        )
+    return reader, summary
+
+
+def check_channels(summary: Summary, path: Path) -> None:
+    """Our camera channels and ``/sync/match`` must be present."""
+    present = {channel.topic for channel in summary.channels.values()}
+    missing = [topic for topic in REQUIRED_TOPICS if topic not in present]
+    if missing:
+        raise DatasetError(
+            f"{str(path)!r} is not a dronet-collect recording: it lacks the channels "
+            f"{missing!r}; pass recordings made by `dronet-collect record`"
+        )
+    if topics.SYNC_MATCH not in present:
+        raise DatasetError(
+            f"recording {str(path)!r} has no {topics.SYNC_MATCH} channel (frames not matched to "
+            f"the drone state); run `dronet-collect resync {path}` first"
+        )
+
+
+def _metadata(reader: McapReader, path: Path) -> dict[str, dict[str, str]]:
+    try:
+        return {record.name: dict(record.metadata) for record in reader.iter_metadata()}
+    except (McapError, struct.error, ValueError, EOFError) as err:
+        raise DatasetError(f"cannot read the metadata of {str(path)!r}: {err}") from err
+
+
+def load_acquisition(path: Path) -> Acquisition:
+    """Read one recording's metadata and frame table (``/camera/frame`` ⋈ ``/sync/match``)."""
+    with path.open("rb") as stream:
+        reader, summary = _open_reader(stream, path)
+        check_channels(summary, path)
+        metadata = _metadata(reader, path)
+        camera: dict[int, dict[str, Any]] = {}
+        matches: dict[int, dict[str, Any]] = {}
+        try:
+            wanted = [topics.CAMERA_FRAME, topics.SYNC_MATCH]
+            for _, channel, message in reader.iter_messages(topics=wanted):
+                doc = json.loads(message.data)
+                if channel.topic == topics.CAMERA_FRAME:
+                    camera[int(doc["seq"])] = doc
+                else:
+                    matches[int(doc["frame_seq"])] = doc
+        except (McapError, struct.error, ValueError, EOFError, KeyError, TypeError) as err:
+            raise DatasetError(
+                f"recording {str(path)!r} is damaged ({type(err).__name__}: {err}); salvage it "
+                f"with `dronet-collect recover {path}`"
+            ) from err
+    try:
+        characteristics = Characteristics.from_metadata(metadata.get(topics.META_ACQUISITION, {}))
+    except ConfigError as err:
+        raise DatasetError(f"recording {str(path)!r}: {err}") from err
+    return Acquisition(
+        acquisition_id=path.stem,
+        path=path,
+        characteristics=characteristics,
+        metadata=metadata,
+        frames=_frame_table(camera, matches),
+        overrides=load_overrides(path),
+    )
+
+
+def _frame_table(
+    camera: dict[int, dict[str, Any]], matches: dict[int, dict[str, Any]]
+) -> pd.DataFrame:
+    """One row per frame that has both a /camera/frame and a /sync/match message."""
+    seqs = sorted(set(camera) & set(matches))
+    rows = []
+    for seq in seqs:
+        cam, match = camera[seq], matches[seq]
+        rows.append(
+            {
+                "frame_seq": seq,
+                "tick": int(cam["tick"]),
+                "epoch": int(cam["epoch"]),
+                "frame_status": str(cam["status"]),
+                "size_bytes": int(cam["size_bytes"]),
+                "host_receive_ns": int(cam["host_receive_ns"]),
+                "matched": bool(match["matched"]),
+                "t_exposure_ns": int(match["t_exposure_ns"]),
+                **{name: match.get(name) for name in _NULLABLE_INT},
+                **{name: match.get(name) for name in _FLOATS},
+            }
+        )
+    table = pd.DataFrame(rows, columns=list(FRAME_COLUMNS))
+    for name in ("frame_seq", "tick", "epoch", "size_bytes", "host_receive_ns", "t_exposure_ns"):
+        table[name] = table[name].astype(np.int64)
+    table["matched"] = table["matched"].astype(bool)
+    table["frame_status"] = table["frame_status"].astype(str)
+    for name in _NULLABLE_INT:
+        table[name] = table[name].astype("Int64")
+    for name in _FLOATS:
+        table[name] = pd.to_numeric(table[name], errors="coerce").astype(np.float64)
+    return table
+
+
+def overrides_path(recording: Path) -> Path:
+    """``<dir>/<id>.overrides.json`` beside ``<dir>/<id>.mcap``."""
+    return recording.with_name(recording.stem + OVERRIDES_SUFFIX)
+
+
+def load_overrides(recording: Path) -> Overrides | None:
+    """The label-override sidecar of a recording, or None when there is none."""
+    sidecar = overrides_path(recording)
+    if not sidecar.is_file():
+        return None
+    try:
+        overrides = parse_overrides(sidecar.read_text(), source=str(sidecar))
+    except ConfigError as err:
+        raise DatasetError(f"{err}; fix or delete the file") from err
+    if overrides.acquisition_id != recording.stem:
+        raise DatasetError(
+            f"overrides file {str(sidecar)!r} is for acquisition "
+            f"{overrides.acquisition_id!r}, not {recording.stem!r}; fix or delete it"
+        )
+    return overrides
+
+
+def _jpeg(data: bytes, path: Path) -> bytes:
+    try:
+        image = CompressedImage.FromString(data)
+    except DecodeError as err:
+        raise DatasetError(f"bad {topics.CAMERA_IMAGE} message in {str(path)!r}: {err}") from err
+    return bytes(image.data)
+
+
+def iter_jpegs(path: Path, host_receive_ns: Mapping[int, int]) -> Iterator[tuple[int, bytes]]:
+    """Stream ``(frame_seq, jpeg)`` for the frames asked for, in log order, one at a time.
+
+    ``host_receive_ns`` maps frame_seq -> log_time (the frame table's column); an image whose
+    log_time is not asked for is skipped without decoding its protobuf.
+    """
+    seq_of = {t: seq for seq, t in host_receive_ns.items()}
+    with path.open("rb") as stream:
+        reader, _ = _open_reader(stream, path)
+        try:
+            for _, _, message in reader.iter_messages(topics=[topics.CAMERA_IMAGE]):
+                seq = seq_of.get(message.log_time)
+                if seq is not None:
+                    yield seq, _jpeg(message.data, path)
+        except (McapError, struct.error, ValueError, EOFError) as err:
+            raise DatasetError(
+                f"recording {str(path)!r} is damaged ({err}); salvage it with "
+                f"`dronet-collect recover {path}`"
+            ) from err
+
+
+class JpegReader:
+    """Random access to one recording's JPEGs by frame_seq (keeps the file open).
+
+    >>> with JpegReader(acq.path, acq.frames) as jpegs:
+    ...     data = jpegs.get(12)
+    """
+
+    def __init__(self, path: Path, frames: pd.DataFrame) -> None:
+        self.path = path
+        self._log_time = dict(
+            zip(frames["frame_seq"].tolist(), frames["host_receive_ns"].tolist(), strict=True)
+        )
+        self._stream = path.open("rb")
+        self._reader, _ = _open_reader(self._stream, path)
+
+    def get(self, frame_seq: int) -> bytes:
+        """The JPEG of one frame, as received."""
+        t = self._log_time.get(frame_seq)
+        if t is None:
+            raise DatasetError(f"no frame {frame_seq!r} in {str(self.path)!r}")
+        try:
+            for _, _, message in self._reader.iter_messages(
+                topics=[topics.CAMERA_IMAGE], starting_at=t, ending_before=t + 1
+            ):
+                return _jpeg(message.data, self.path)
+        except (McapError, struct.error, ValueError, EOFError) as err:
+            raise DatasetError(f"recording {str(self.path)!r} is damaged ({err})") from err
+        raise DatasetError(
+            f"frame {frame_seq!r} has no {topics.CAMERA_IMAGE} message in {str(self.path)!r}"
+        )
+
+    def close(self) -> None:
+        self._stream.close()
+
+    def __enter__(self) -> JpegReader:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

@@ -1,0 +1,131 @@
+"""The MCAP loader: frame tables and JPEGs back from contract files; one-line errors otherwise."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from labeling.errors import DatasetError
+from labeling.load import (
+    FRAME_COLUMNS,
+    JpegReader,
+    find_recordings,
+    iter_jpegs,
+    load_acquisition,
+    load_recordings,
+)
+from schemas import topics
+from schemas.overrides import FrameEdit, Overrides, dump_overrides
+from tests.fixtures.mcap_factory import FixtureFrame, truncate, write_acquisition, write_session
+
+
+def test_frame_table_matches_what_was_written(tmp_path: Path) -> None:
+    written = write_acquisition(tmp_path, "flight", n_frames=25, seed=3)
+    acq = load_acquisition(written.path)
+    assert acq.acquisition_id == "flight"
+    assert list(acq.frames.columns) == list(FRAME_COLUMNS)
+    assert acq.frames["frame_seq"].tolist() == list(range(25))
+    assert acq.frames["tick"].tolist() == list(written.frame_ticks)
+    assert acq.frames["t_exposure_ns"].tolist() == list(written.t_exposure_ns)
+    assert acq.frames["range_mm"].tolist() == [f.range_mm for f in written.frames]
+    assert acq.frames["yaw_rate_cmd_dps"].tolist() == [f.yaw_rate_cmd_dps for f in written.frames]
+    assert acq.characteristics == written.characteristics
+    assert acq.emulated
+    assert set(acq.metadata) >= {topics.META_ACQUISITION, topics.META_COLLECTOR, topics.META_SYNC}
+
+
+def test_unmatched_frames_have_null_state(tmp_path: Path) -> None:
+    frames = [FixtureFrame(), FixtureFrame(matched=False), FixtureFrame(range_mm=900)]
+    acq = load_acquisition(write_acquisition(tmp_path, frames=frames).path)
+    assert acq.frames["matched"].tolist() == [True, False, True]
+    assert acq.frames["range_mm"].isna().tolist() == [False, True, False]
+    assert np.isnan(acq.frames["yaw_rate_cmd_dps"].iloc[1])
+
+
+def test_jpegs_stream_and_random_access_agree(tmp_path: Path) -> None:
+    acq = load_acquisition(write_acquisition(tmp_path, n_frames=12).path)
+    log_times = dict(zip(acq.frames["frame_seq"], acq.frames["host_receive_ns"], strict=True))
+    streamed = dict(iter_jpegs(acq.path, log_times))
+    assert sorted(streamed) == list(range(12))
+    with JpegReader(acq.path, acq.frames) as reader:
+        for seq in (0, 7, 11):
+            assert reader.get(seq) == streamed[seq]
+    image = cv2.imdecode(np.frombuffer(streamed[3], np.uint8), cv2.IMREAD_GRAYSCALE)
+    assert image.shape == (244, 324)
+
+
+def test_fixture_images_decode_with_the_generic_protobuf_decoder(tmp_path: Path) -> None:
+    path = write_acquisition(tmp_path, n_frames=3).path
+    with path.open("rb") as stream:
+        reader = make_reader(stream, decoder_factories=[DecoderFactory()])
+        decoded = list(reader.iter_decoded_messages(topics=[topics.CAMERA_IMAGE]))
+    assert [d.decoded_message.format for d in decoded] == ["jpeg"] * 3
+
+
+def test_directory_lists_recordings_sorted(tmp_path: Path) -> None:
+    write_session(tmp_path, 3, n_frames=5)
+    (tmp_path / "notes.txt").write_text("not a recording")
+    assert [p.name for p in find_recordings(tmp_path)] == ["acq00.mcap", "acq01.mcap", "acq02.mcap"]
+    assert [a.acquisition_id for a in load_recordings(tmp_path)] == ["acq00", "acq01", "acq02"]
+
+
+def test_overrides_sidecar_is_loaded(tmp_path: Path) -> None:
+    path = write_acquisition(tmp_path, "acq0", n_frames=5).path
+    edits = Overrides("acq0", {2: FrameEdit(collision=1), 3: FrameEdit(deleted=True)})
+    (tmp_path / "acq0.overrides.json").write_text(dump_overrides(edits))
+    assert load_acquisition(path).overrides == edits
+
+
+def _one_line(err: pytest.ExceptionInfo[DatasetError]) -> str:
+    message = str(err.value)
+    assert "\n" not in message
+    return message
+
+
+def test_empty_directory(tmp_path: Path) -> None:
+    with pytest.raises(DatasetError) as err:
+        load_recordings(tmp_path)
+    assert "no recordings" in _one_line(err)
+
+
+def test_not_an_mcap(tmp_path: Path) -> None:
+    (tmp_path / "x.mcap").write_bytes(b"PNG definitely not an mcap file" * 10)
+    with pytest.raises(DatasetError) as err:
+        load_recordings(tmp_path)
+    assert "not an MCAP file" in _one_line(err)
+
+
+def test_truncated_recording_points_to_recover(tmp_path: Path) -> None:
+    path = truncate(write_acquisition(tmp_path, n_frames=20).path, 0.6)
+    with pytest.raises(DatasetError) as err:
+        load_acquisition(path)
+    assert "dronet-collect recover" in _one_line(err)
+
+
+def test_missing_sync_points_to_resync(tmp_path: Path) -> None:
+    path = write_acquisition(tmp_path, n_frames=5, omit_topics=[topics.SYNC_MATCH]).path
+    with pytest.raises(DatasetError) as err:
+        load_acquisition(path)
+    assert f"dronet-collect resync {path}" in _one_line(err)
+
+
+def test_foreign_mcap_lacks_our_channels(tmp_path: Path) -> None:
+    path = write_acquisition(
+        tmp_path, n_frames=5, omit_topics=[topics.CAMERA_IMAGE, topics.CAMERA_FRAME]
+    ).path
+    with pytest.raises(DatasetError) as err:
+        load_acquisition(path)
+    assert "not a dronet-collect recording" in _one_line(err)
+
+
+def test_overrides_for_another_acquisition_is_an_error(tmp_path: Path) -> None:
+    path = write_acquisition(tmp_path, "acq0", n_frames=5).path
+    (tmp_path / "acq0.overrides.json").write_text(dump_overrides(Overrides("other")))
+    with pytest.raises(DatasetError) as err:
+        load_acquisition(path)
+    assert "'other'" in _one_line(err)
