@@ -14,6 +14,7 @@ import typer.core
 
 from collector import __version__, recording_cli
 from firmware_stubs import cli as firmware_cli
+from labeling import browse_cli
 from labeling import cli as labeling_cli
 from schemas.errors import DronetError
 
@@ -41,7 +42,7 @@ app = typer.Typer(
     help="Record, synchronise, label and export nano-drone visual-navigation datasets "
     "(Crazyflie 2.1 + AI-deck, PULP-Dronet v3 style). Works with no drone: `emulate` plays one.",
 )
-for sub_app in (firmware_cli.app, recording_cli.app, labeling_cli.app):
+for sub_app in (firmware_cli.app, recording_cli.app, labeling_cli.app, browse_cli.app):
     app.add_typer(sub_app)
 
 

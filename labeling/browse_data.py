@@ -20,12 +20,17 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.dataset as pads
+from numpy.typing import NDArray
 
 from labeling.browse_state import SequenceInfo, SequenceTrack
-from labeling.errors import BrowseError
+from labeling.errors import BrowseError, DatasetError
+from labeling.load import Acquisition, iter_jpegs, load_recordings, overrides_path
 from schemas.acquisition import Characteristics
 from schemas.errors import ConfigError
 from schemas.overrides import OVERRIDES_SUFFIX, Overrides, dump_overrides, parse_overrides
+from schemas.wire import RANGE_STATUS_VALID, YAW_RATE_FULL_STICK_DPS
+
+COLLISION_THRESHOLD_MM = 2000  # DESIGN §5: an obstacle in line of sight closer than 2 m
 
 MCAP_SUFFIX = ".mcap"
 MANIFEST_FILE = "manifest.json"
@@ -59,11 +64,6 @@ class SequenceSource(Protocol):
 
 
 # ---------------------------------------------------------------------------- overrides
-
-
-def overrides_path_for(mcap_path: Path) -> Path:
-    """``sessions/a1.mcap -> sessions/a1.overrides.json``."""
-    return mcap_path.with_name(mcap_path.name.removesuffix(MCAP_SUFFIX) + OVERRIDES_SUFFIX)
 
 
 def read_overrides(path: Path | None, acquisition_id: str) -> Overrides:
@@ -104,6 +104,97 @@ def write_overrides(path: Path, overrides: Overrides) -> None:
         raise BrowseError(
             f"cannot save overrides {str(path)!r}: {err}; check the directory is writable"
         ) from err
+
+
+# ---------------------------------------------------------------------------- recordings
+
+
+class RecordingsSource:
+    """A directory of our MCAP acquisitions, read with :mod:`labeling.load`.
+
+    Frame tables are read for every file up front (the list needs counts and metadata); the
+    JPEGs of the open sequence are streamed into memory once when it opens, so stepping never
+    touches the file (a 5-minute acquisition is ~3000 frames, ~30 MB).
+    """
+
+    def __init__(self, directory: Path) -> None:
+        try:
+            self._acquisitions = {a.acquisition_id: a for a in load_recordings(directory)}
+        except DatasetError as err:
+            raise BrowseError(str(err)) from err
+        self._loaded: dict[str, _Loaded] = {}
+
+    def sequences(self) -> tuple[SequenceInfo, ...]:
+        return tuple(
+            SequenceInfo(a.acquisition_id, a.characteristics, int(a.frames.shape[0]))
+            for a in self._acquisitions.values()
+        )
+
+    def track(self, acquisition_id: str) -> SequenceTrack:
+        return self._load(acquisition_id).track
+
+    def jpeg(self, acquisition_id: str, index: int) -> bytes:
+        return self._load(acquisition_id).images[index]
+
+    def overrides_path(self, acquisition_id: str) -> Path | None:
+        return overrides_path(self._acquisitions[acquisition_id].path)
+
+    def _load(self, acquisition_id: str) -> _Loaded:
+        loaded = self._loaded.get(acquisition_id)
+        if loaded is None:
+            self._loaded.clear()
+            loaded = self._loaded[acquisition_id] = self._read(self._acquisitions[acquisition_id])
+        return loaded
+
+    @staticmethod
+    def _read(acquisition: Acquisition) -> _Loaded:
+        frames = acquisition.frames.sort_values("t_exposure_ns", kind="stable")
+        seqs = frames["frame_seq"].to_numpy(dtype=np.int64)
+        wanted = dict(zip(seqs.tolist(), frames["host_receive_ns"].tolist(), strict=True))
+        try:
+            by_seq = dict(iter_jpegs(acquisition.path, wanted))
+        except DatasetError as err:
+            raise BrowseError(str(err)) from err
+        missing = [seq for seq in seqs.tolist() if seq not in by_seq]
+        if missing:
+            raise BrowseError(
+                f"recording {str(acquisition.path)!r} lacks the images of frames "
+                f"{missing[:5]!r}; salvage it with `dronet-collect recover`"
+            )
+        range_status: NDArray[np.int64] = np.asarray(
+            frames["range_status"].astype("Int64").fillna(-1).to_numpy(np.int64), dtype=np.int64
+        )
+        range_mm: NDArray[np.float64] = np.asarray(
+            frames["range_mm"].astype("Float64").to_numpy(np.float64, na_value=np.nan),
+            dtype=np.float64,
+        )
+        yaw_dps = frames["yaw_rate_cmd_dps"].to_numpy(np.float64)
+        track = SequenceTrack(
+            acquisition_id=acquisition.acquisition_id,
+            frame_seq=seqs,
+            t_exposure_ns=frames["t_exposure_ns"].to_numpy(np.int64),
+            range_mm=range_mm,
+            range_status=range_status,
+            yaw_rate=np.clip(yaw_dps / YAW_RATE_FULL_STICK_DPS, -1.0, 1.0),
+            yaw_rate_dps=yaw_dps,
+            collision=_rule_collision(range_mm, range_status),
+            x_m=frames["x_m"].to_numpy(np.float64),
+            y_m=frames["y_m"].to_numpy(np.float64),
+            z_m=frames["z_m"].to_numpy(np.float64),
+            yaw_deg=frames["yaw_deg"].to_numpy(np.float64),
+        )
+        return _Loaded(track, tuple(by_seq[seq] for seq in seqs.tolist()))
+
+
+def _rule_collision(
+    range_mm: NDArray[np.float64], range_status: NDArray[np.int64]
+) -> NDArray[np.int8]:
+    """DESIGN §5's default rule for display: 1 when the reading is valid and < 2 m; -1 when the
+    frame has no matched reading. The build's configured rule decides the dataset's labels."""
+    close = (range_status == RANGE_STATUS_VALID) & (range_mm < COLLISION_THRESHOLD_MM)
+    labels: NDArray[np.int8] = close.astype(np.int8)
+    labels[range_status < 0] = -1
+    return labels
 
 
 # ---------------------------------------------------------------------------- dataset
@@ -193,7 +284,7 @@ class DatasetSource:
         table = table.sort_by([(order, "ascending")])
         n = table.num_rows
 
-        def floats(name: str) -> np.ndarray:
+        def floats(name: str) -> NDArray[np.float64]:
             return np.asarray(
                 pc.fill_null(table.column(name).cast(pa.float64()), np.nan).to_numpy()
                 if name in names
@@ -201,7 +292,7 @@ class DatasetSource:
                 dtype=np.float64,
             )
 
-        def ints(name: str) -> np.ndarray:
+        def ints(name: str) -> NDArray[np.int64]:
             return np.asarray(
                 pc.fill_null(table.column(name).cast(pa.int64()), -1).to_numpy()
                 if name in names
@@ -266,8 +357,6 @@ def open_source(path: Path, sessions_dir: Path | None = None) -> SequenceSource:
             f"{str(path)!r} is not a directory; pass a directory of recordings or a dataset"
         )
     if any(path.glob(f"*{MCAP_SUFFIX}")):
-        from labeling.browse_recordings import RecordingsSource
-
         return RecordingsSource(path)
     if any(path.rglob("*.parquet")):
         return DatasetSource(path, sessions_dir)

@@ -285,7 +285,8 @@ def relative_seconds(t_exposure_ns: NDArray[np.int64]) -> NDArray[np.float64]:
     """Seconds since the first frame, for plot x axes only (integers stay the time of record)."""
     if t_exposure_ns.shape[0] == 0:
         return np.zeros(0)
-    return (t_exposure_ns - t_exposure_ns[0]).astype(np.float64) / 1e9
+    seconds: NDArray[np.float64] = (t_exposure_ns - t_exposure_ns[0]).astype(np.float64) / 1e9
+    return seconds
 
 
 def recorded_rate_hz(t_exposure_ns: NDArray[np.int64]) -> float:
@@ -351,10 +352,14 @@ def describe_frame(state: BrowseState, track: SequenceTrack) -> str:
         f"**frame {i} / {len(track) - 1}** · seq {seq} · t = {t_s:.2f} s"
         + (" · **DELETED**" if edit.deleted else ""),
         f"collision: {collision} · yaw-rate: {_num(track.yaw_rate[i], '+.3f')}",
-        f"range: {_num(track.range_mm[i], '.0f')} mm (status {int(track.range_status[i])}) · "
-        f"yaw cmd: {_num(track.yaw_rate_dps[i], '+.1f')} deg/s",
-        f"pose: x {_num(track.x_m[i], '.2f')} y {_num(track.y_m[i], '.2f')} "
-        f"z {_num(track.z_m[i], '.2f')} m · yaw {_num(track.yaw_deg[i], '.1f')} deg",
+        (
+            f"range: {_num(track.range_mm[i], '.0f')} mm (status {int(track.range_status[i])}) · "
+            f"yaw cmd: {_num(track.yaw_rate_dps[i], '+.1f')} deg/s"
+        ),
+        (
+            f"pose: x {_num(track.x_m[i], '.2f')} y {_num(track.y_m[i], '.2f')} "
+            f"z {_num(track.z_m[i], '.2f')} m · yaw {_num(track.yaw_deg[i], '.1f')} deg"
+        ),
     ]
     return "  \n".join(lines)
 
