@@ -216,7 +216,13 @@ class DatasetSource:
     def __init__(self, root: Path, sessions_dir: Path | None = None) -> None:
         self._root = root
         try:
-            self._dataset = pads.dataset(root, format="parquet", partitioning="hive")
+            # Only the Parquet files: a dataset also holds manifest.json, the card, images.
+            self._dataset = pads.dataset(
+                [str(p) for p in sorted(root.rglob("*.parquet"))],
+                format="parquet",
+                partitioning="hive",
+                partition_base_dir=str(root),
+            )
             meta_columns = [
                 c
                 for c in ("acquisition_id", "frame_seq", "augmentation", *_CHARACTERISTICS)
