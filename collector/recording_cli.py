@@ -1,8 +1,110 @@
 """Adapter. ``dronet-collect`` sub-commands of the recording stage (``record``, ``inspect``,
-``recover``, ``resync``)."""
+``recover``)."""
 
 from __future__ import annotations
 
+import datetime as dt
+from pathlib import Path
+from typing import Annotated
+
 import typer
 
+from collector.errors import RecordingError
+from collector.inspection import format_inspection, inspect_file
+from collector.metadata import build_metadata
+from collector.recorder import RecordConfig, record
+from collector.recover import recover_file
+from schemas.wire import DEFAULT_CAMERA_URI, DEFAULT_RADIO_URI, REAL_CAMERA_URI, REAL_RADIO_URI
+
+EXIT_LOST = 3
+
 app = typer.Typer()
+
+
+@app.command("record")
+def record_command(
+    out: Annotated[Path, typer.Option("--out", help="Directory of the recordings.")],
+    radio: Annotated[
+        str,
+        typer.Option(
+            help=f"cflib URI of the STM32: {DEFAULT_RADIO_URI} (emulator), {REAL_RADIO_URI}."
+        ),
+    ] = DEFAULT_RADIO_URI,
+    camera: Annotated[
+        str,
+        typer.Option(help=f"AI-deck stream: {DEFAULT_CAMERA_URI} (emulator), {REAL_CAMERA_URI}."),
+    ] = DEFAULT_CAMERA_URI,
+    duration: Annotated[
+        float | None,
+        typer.Option(min=0.1, help="Seconds to record; default: until Ctrl-C / SIGTERM."),
+    ] = None,
+    name: Annotated[
+        str | None,
+        typer.Option(help="File stem = acquisition id; default acq-<UTC date-time>."),
+    ] = None,
+    meta: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="KEY=VALUE acquisition characteristic (light=dark), or record.key=VALUE "
+            "for another metadata record (emulator.seed=7). Repeatable."
+        ),
+    ] = None,
+    meta_file: Annotated[
+        Path | None,
+        typer.Option(exists=True, dir_okay=False, help="TOML: characteristics, [record] tables."),
+    ] = None,
+    connect_timeout: Annotated[
+        float, typer.Option(min=0.1, help="Seconds to wait for each link to answer.")
+    ] = 10.0,
+) -> None:
+    """Record one acquisition from the drone (or `emulate`) into OUT/NAME.mcap."""
+    now = dt.datetime.now(dt.UTC)
+    stem = name or f"acq-{now:%Y%m%dT%H%M%SZ}"
+    if not stem or "/" in stem or stem.startswith("."):
+        raise RecordingError(f"bad --name {stem!r}; use a plain file stem like 'corridor-01'")
+    toml_text = meta_file.read_text() if meta_file is not None else None
+    metadata = build_metadata(
+        meta or [], toml_text, source=str(meta_file), today=now.date().isoformat()
+    )
+    config = RecordConfig(
+        radio_uri=radio,
+        camera_uri=camera,
+        out_dir=out,
+        name=stem,
+        duration_s=duration,
+        connect_timeout_s=connect_timeout,
+        metadata=metadata,
+    )
+    result = record(config)
+    typer.echo(result.summary_line())
+
+
+@app.command("inspect")
+def inspect_command(
+    file: Annotated[Path, typer.Argument(exists=True, dir_okay=False, help="Any MCAP file.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of text.")] = False,
+) -> None:
+    """Duration, messages and rates per topic, gaps, anomalies and metadata of an MCAP file."""
+    result = inspect_file(file)
+    if as_json:
+        typer.echo(result.to_json())
+    else:
+        typer.echo("\n".join(format_inspection(result)))
+
+
+@app.command("recover")
+def recover_command(
+    source: Annotated[
+        Path, typer.Argument(exists=True, dir_okay=False, help="Truncated or damaged MCAP.")
+    ],
+    out: Annotated[Path, typer.Option("-o", "--out", help="The complete MCAP to write.")],
+) -> None:
+    """Salvage a crashed recording (e.g. NAME.mcap.part) into a complete MCAP file.
+
+    Exit 0 when nothing was lost, 3 when something was (the kept part is written anyway).
+    """
+    report = recover_file(source, out)
+    typer.echo(f"wrote {out}")
+    typer.echo("\n".join(report.summary_lines()))
+    if report.lost_anything:
+        raise typer.Exit(EXIT_LOST)

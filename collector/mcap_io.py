@@ -1,0 +1,190 @@
+"""Adapter. Crash-safe MCAP writing: a ``.mcap.part`` file, small zstd chunks, then a rename.
+
+A chunk is closed (compressed, indexed, written and flushed to the OS) when it holds
+``chunk_size_bytes`` or when ``flush_interval_ns`` has passed since the last one, whichever comes
+first, so a ``kill -9`` loses at most the chunk in progress: at most ``flush_interval_ns`` of
+data (0.5 s by default, well inside DESIGN §4's 2 s). ``dronet-collect recover`` salvages every
+complete chunk of such a file. ``finish`` writes the summary (all indexes, statistics, CRCs),
+flushes, fsyncs and renames ``<name>.mcap.part`` to ``<name>.mcap``.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import IO, Any
+
+import zstandard
+from mcap.exceptions import McapError
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, IndexType, Writer
+from mcap_protobuf.schema import build_file_descriptor_set
+
+from collector import __version__
+from collector.errors import RecordingError
+
+PART_SUFFIX = ".part"
+DEFAULT_CHUNK_BYTES = 512 * 1024
+DEFAULT_FLUSH_INTERVAL_NS = 500_000_000
+LIBRARY = f"dronet-collect/{__version__}"
+# What the mcap readers raise on a damaged file (CRCValidationError is a ValueError).
+READ_ERRORS = (McapError, struct.error, ValueError, zstandard.ZstdError, EOFError, IndexError)
+
+
+class McapSink:
+    """Channels and messages on top of :class:`mcap.writer.Writer`, with time-bounded chunks.
+
+    ``clock_ns`` is a monotonic clock (``time.monotonic_ns``), injected so tests can drive it.
+    """
+
+    def __init__(
+        self,
+        stream: IO[bytes],
+        *,
+        clock_ns: Callable[[], int],
+        chunk_size_bytes: int = DEFAULT_CHUNK_BYTES,
+        flush_interval_ns: int = DEFAULT_FLUSH_INTERVAL_NS,
+        profile: str = "",
+    ) -> None:
+        self._stream = stream
+        self._clock_ns = clock_ns
+        self._flush_interval_ns = flush_interval_ns
+        self._writer = Writer(
+            stream,
+            chunk_size=chunk_size_bytes,
+            compression=CompressionType.ZSTD,
+            index_types=IndexType.ALL,
+            enable_crcs=True,
+            enable_data_crcs=True,
+        )
+        self._writer.start(profile=profile, library=LIBRARY)
+        self._channels: dict[str, int] = {}
+        self._sequence: dict[int, int] = {}
+        self._unflushed = 0
+        self._last_flush_ns = clock_ns()
+        self.message_count = 0
+
+    # ------------------------------------------------------------------------------ channels
+    def add_protobuf_channel(self, topic: str, message_class: Any) -> int:
+        """A channel of a protobuf type, its schema the type's FileDescriptorSet."""
+        schema_id = self._writer.register_schema(
+            name=message_class.DESCRIPTOR.full_name,
+            encoding=SchemaEncoding.Protobuf,
+            data=build_file_descriptor_set(message_class).SerializeToString(),
+        )
+        return self._add_channel(topic, MessageEncoding.Protobuf, schema_id)
+
+    def add_json_channel(self, topic: str, schema_name: str, json_schema: bytes) -> int:
+        schema_id = self._writer.register_schema(
+            name=schema_name, encoding=SchemaEncoding.JSONSchema, data=json_schema
+        )
+        return self._add_channel(topic, MessageEncoding.JSON, schema_id)
+
+    def _add_channel(self, topic: str, encoding: str, schema_id: int) -> int:
+        if topic in self._channels:
+            raise ValueError(f"channel {topic!r} registered twice")
+        channel_id = self._writer.register_channel(
+            topic=topic, message_encoding=encoding, schema_id=schema_id
+        )
+        self._channels[topic] = channel_id
+        self._sequence[channel_id] = 0
+        return channel_id
+
+    def channel_id(self, topic: str) -> int:
+        return self._channels[topic]
+
+    @property
+    def topics(self) -> tuple[str, ...]:
+        return tuple(self._channels)
+
+    # ------------------------------------------------------------------------------ records
+    def write(self, topic: str, data: bytes, *, log_time_ns: int, publish_time_ns: int) -> None:
+        channel_id = self._channels[topic]
+        sequence = self._sequence[channel_id]
+        self._sequence[channel_id] = sequence + 1
+        self._writer.add_message(
+            channel_id=channel_id,
+            log_time=log_time_ns,
+            data=data,
+            publish_time=publish_time_ns,
+            sequence=sequence,
+        )
+        self.message_count += 1
+        self._unflushed += 1
+        self.maybe_flush()
+
+    def add_metadata(self, name: str, record: Mapping[str, str]) -> None:
+        self._writer.add_metadata(name, dict(record))
+        self._stream.flush()
+
+    def maybe_flush(self) -> None:
+        """Close the chunk in progress if it is older than the flush interval."""
+        now_ns = self._clock_ns()
+        if self._unflushed and now_ns - self._last_flush_ns >= self._flush_interval_ns:
+            self.flush()
+
+    def flush(self) -> None:
+        self._writer.flush()  # type: ignore[no-untyped-call] # closes the chunk and flushes the Python buffer to the OS
+        self._unflushed = 0
+        self._last_flush_ns = self._clock_ns()
+
+    def finish(self) -> None:
+        self._writer.finish()  # type: ignore[no-untyped-call]
+        self._stream.flush()
+
+
+class PartFile:
+    """``DIR/<name>.mcap.part`` while recording, renamed to ``<name>.mcap`` by :meth:`commit`."""
+
+    def __init__(self, final_path: Path) -> None:
+        self.final_path = final_path
+        self.part_path = final_path.with_name(final_path.name + PART_SUFFIX)
+        if final_path.exists():
+            raise RecordingError(
+                f"{str(final_path)!r} already exists; choose another --name or --out"
+            )
+        try:
+            final_path.parent.mkdir(parents=True, exist_ok=True)
+            self.stream: IO[bytes] = self.part_path.open("xb")
+        except FileExistsError as err:
+            raise RecordingError(
+                f"{str(self.part_path)!r} exists: another recorder writes it, or a crashed one "
+                f"left it; salvage it with `dronet-collect recover` or delete it"
+            ) from err
+        except OSError as err:
+            raise RecordingError(f"cannot create {str(self.part_path)!r}: {err}") from err
+
+    def commit(self) -> Path:
+        self.stream.flush()
+        os.fsync(self.stream.fileno())
+        self.stream.close()
+        self.part_path.replace(self.final_path)
+        _fsync_dir(self.final_path.parent)
+        return self.final_path
+
+    def discard(self) -> None:
+        self.stream.close()
+        self.part_path.unlink(missing_ok=True)
+
+
+def _fsync_dir(directory: Path) -> None:
+    fd = os.open(directory, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
+
+
+def write_atomically(path: Path, write: Callable[[IO[bytes]], None]) -> None:
+    """Write ``path`` through a temporary sibling and ``os.replace``; nothing partial remains."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with tmp.open("wb") as stream:
+            write(stream)
+            stream.flush()
+            os.fsync(stream.fileno())
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)

@@ -1,0 +1,423 @@
+"""Adapter. ``dronet-collect record``: radio + camera -> one crash-safe MCAP per acquisition.
+
+Threads: cflib's callback thread (log packets) and the camera thread (decoded frames) put events
+on one queue; the calling thread alone writes the MCAP (no lock around the writer), runs the
+online matcher seam (:mod:`collector.matching`), and draws the progress. It stops on
+``--duration``, SIGINT or SIGTERM and then finishes the file cleanly: last matches, the ``sync``
+metadata, the summary, ``fsync``, rename ``.mcap.part`` -> ``.mcap``. A ``kill -9`` leaves the
+``.part`` file with every chunk closed so far (at most ``flush_interval_ns`` old).
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import signal
+import threading
+import time
+from collections.abc import Callable, Iterator, Mapping, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import FrameType
+
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from rich.console import Console
+from rich.live import Live
+from rich.text import Text
+
+from collector import __version__, messages
+from collector.camera_client import CameraClient
+from collector.camera_stream import DecodedFrame, DecoderCounters, FrameStatus
+from collector.errors import RecordingError
+from collector.matching import FrameEvent, MatchMessage, OnlineMatcher, StateSample
+from collector.mcap_io import DEFAULT_FLUSH_INTERVAL_NS, McapSink, PartFile
+from collector.messages import LogLevel, tick_time_ns
+from collector.radio import RadioClient, RadioSample
+from collector.ticks import TickUnwrapper
+from schemas import topics
+from schemas.json_schemas import (
+    CAMERA_FRAME_FILE,
+    SYNC_MATCH_FILE,
+    load_schema,
+    log_block_json_schema,
+)
+from schemas.wire import LOG_BLOCKS, LogBlockSpec
+
+POSE_VARIABLES = ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "stateEstimate.yaw")
+CAMERA_PROTOCOL = "pulp-dronet frame streamer over TCP (NINA order A/B detected per frame)"
+_LEVELS = {"info": LogLevel.INFO, "warning": LogLevel.WARNING, "error": LogLevel.ERROR}
+
+
+@dataclass(frozen=True, slots=True)
+class RecordConfig:
+    radio_uri: str
+    camera_uri: str
+    out_dir: Path
+    name: str  # file stem = acquisition_id
+    duration_s: float | None = None  # None: until SIGINT/SIGTERM
+    connect_timeout_s: float = 10.0  # per client, for the first connection
+    stall_timeout_s: float = 2.0  # no data this long = link lost, reconnect
+    metadata: Mapping[str, Mapping[str, str]] = field(default_factory=dict)  # name -> record
+    blocks: tuple[LogBlockSpec, ...] = LOG_BLOCKS
+    flush_interval_ns: int = DEFAULT_FLUSH_INTERVAL_NS  # chunk age bound = crash loss bound
+
+    @property
+    def path(self) -> Path:
+        return self.out_dir / f"{self.name}.mcap"
+
+
+@dataclass(frozen=True, slots=True)
+class RecordResult:
+    path: Path
+    seconds: float
+    frames: int  # /camera/frame messages (every frame, any status)
+    images: int  # /camera/image messages (frames that decode)
+    samples: int  # log-block messages, all blocks
+    matches: int
+    camera: DecoderCounters
+    radio_losses: int
+    camera_losses: int
+
+    def summary_line(self) -> str:
+        c = self.camera
+        return (
+            f"wrote {self.path} ({self.seconds:.1f} s): {self.images} images, {self.frames} "
+            f"frames, {self.samples} log samples, {self.matches} matches; anomalies "
+            f"{c.anomalies} (truncated {c.truncated}, undecodable {c.undecodable}, phantom SOI "
+            f"{c.phantom_soi}, duplicate tick {c.duplicate_tick}, gaps {c.gaps}); link losses "
+            f"radio {self.radio_losses}, camera {self.camera_losses}"
+        )
+
+
+@dataclass(frozen=True, slots=True)
+class LogEvent:
+    level: str
+    text: str
+    host_ns: int
+
+
+_Event = RadioSample | DecodedFrame | LogEvent
+
+
+@contextmanager
+def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
+    """SIGINT and SIGTERM set ``stop`` (only possible from the main thread)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(_signum: int, _frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+class RecordingSession:
+    """The writing side of one recording (runs on the calling thread only)."""
+
+    def __init__(
+        self,
+        sink: McapSink,
+        config: RecordConfig,
+        matcher: OnlineMatcher | None,
+        camera_counters: Callable[[], DecoderCounters],
+    ) -> None:
+        self.sink = sink
+        self.camera_counters = camera_counters
+        self.config = config
+        self.matcher = matcher
+        self.unwrapper = TickUnwrapper()
+        self.frames = self.images = self.samples = self.matches = 0
+        self.camera_epoch = 0
+        self.last_counters = DecoderCounters()
+        sink.add_protobuf_channel(topics.CAMERA_IMAGE, CompressedImage)
+        sink.add_json_channel(
+            topics.CAMERA_FRAME, topics.SCHEMA_CAMERA_FRAME, load_schema(CAMERA_FRAME_FILE)
+        )
+        for spec in config.blocks:
+            sink.add_json_channel(
+                topics.log_block_topic(spec.name),
+                topics.log_block_schema(spec.name),
+                log_block_json_schema(spec),
+            )
+        sink.add_protobuf_channel(topics.STM32_POSE, FrameTransform)
+        sink.add_json_channel(
+            topics.SYNC_MATCH, topics.SCHEMA_SYNC_MATCH, load_schema(SYNC_MATCH_FILE)
+        )
+        sink.add_protobuf_channel(topics.COLLECTOR_LOG, Log)
+
+    def handle(self, event: _Event) -> None:
+        if isinstance(event, RadioSample):
+            self._sample(event)
+        elif isinstance(event, DecodedFrame):
+            self._frame(event)
+        else:
+            self.log(event.level, event.text, event.host_ns)
+
+    def log(self, level: str, text: str, host_ns: int | None = None) -> None:
+        t_ns = time.time_ns() if host_ns is None else host_ns
+        data = messages.collector_log(t_ns, _LEVELS[level], text)
+        self.sink.write(topics.COLLECTOR_LOG, data, log_time_ns=t_ns, publish_time_ns=t_ns)
+
+    def _sample(self, raw: RadioSample) -> None:
+        epoch_before = self.unwrapper.epoch
+        unwrapped = self.unwrapper.unwrap(raw.tick_raw)
+        if unwrapped.epoch != epoch_before:
+            self.log(
+                "warning",
+                f"epoch: STM32 tick went back to {raw.tick_raw} (reboot), epoch {unwrapped.epoch}",
+                raw.host_receive_ns,
+            )
+        sample = StateSample(
+            raw.block,
+            unwrapped.tick,
+            raw.tick_raw,
+            unwrapped.epoch,
+            raw.host_receive_ns,
+            raw.values,
+        )
+        t_dev = tick_time_ns(sample.tick)
+        self.sink.write(
+            topics.log_block_topic(sample.block),
+            messages.log_block(sample),
+            log_time_ns=sample.host_receive_ns,
+            publish_time_ns=t_dev,
+        )
+        self.samples += 1
+        if all(name in sample.values for name in POSE_VARIABLES):
+            x, y, z, yaw = (float(sample.values[name]) for name in POSE_VARIABLES)
+            pose = messages.pose_transform(sample.host_receive_ns, x, y, z, yaw)
+            self.sink.write(
+                topics.STM32_POSE, pose, log_time_ns=sample.host_receive_ns, publish_time_ns=t_dev
+            )
+        if self.matcher is not None:
+            self.write_matches(self.matcher.add_state(sample))
+
+    def _frame(self, frame: DecodedFrame) -> None:
+        t_host = frame.host_receive_ns
+        t_dev = tick_time_ns(frame.tick)
+        self.sink.write(
+            topics.CAMERA_FRAME,
+            messages.camera_frame(frame),
+            log_time_ns=t_host,
+            publish_time_ns=t_dev,
+        )
+        self.frames += 1
+        if frame.jpeg and frame.status not in (FrameStatus.UNDECODABLE, FrameStatus.TRUNCATED):
+            self.sink.write(
+                topics.CAMERA_IMAGE,
+                messages.compressed_image(frame.jpeg, t_host),
+                log_time_ns=t_host,
+                publish_time_ns=t_dev,
+            )
+            self.images += 1
+        self._frame_anomalies(frame)
+        if self.matcher is not None:
+            event = FrameEvent(frame.seq, frame.tick, frame.epoch, t_host, frame.status.value)
+            self.write_matches(self.matcher.add_frame(event))
+
+    def _frame_anomalies(self, frame: DecodedFrame) -> None:
+        if frame.status is not FrameStatus.OK:
+            self.log(
+                "warning",
+                f"anomaly: frame {frame.seq} {frame.status.value} (tick {frame.tick})",
+                frame.host_receive_ns,
+            )
+        if frame.epoch != self.camera_epoch:
+            self.camera_epoch = frame.epoch
+            self.log("warning", f"epoch: GAP8 tick went back (reboot), camera epoch {frame.epoch}")
+        counters = self.camera_counters()
+        before, self.last_counters = self.last_counters, counters
+        if counters.phantom_soi > before.phantom_soi:
+            self.log("warning", f"anomaly: phantom SOI in the trailer before frame {frame.seq}")
+        if counters.gaps > before.gaps:
+            missing = counters.missing_frames - before.missing_frames
+            self.log("warning", f"gap: about {missing} frames missing before frame {frame.seq}")
+
+    def write_matches(self, found: Sequence[MatchMessage]) -> None:
+        for match in found:
+            self.sink.write(
+                topics.SYNC_MATCH,
+                messages.to_json(match.body),
+                log_time_ns=match.log_time_ns,
+                publish_time_ns=match.publish_time_ns,
+            )
+            self.matches += 1
+
+
+class _Progress:
+    """One live status line: frames/s, samples/s, drops, anomalies."""
+
+    def __init__(self, console: Console, duration_s: float | None) -> None:
+        self._console = console
+        self._duration_s = duration_s
+        self._live = Live(Text(""), console=console, refresh_per_second=4, transient=False)
+        self._last: tuple[float, int, int] | None = None
+        self._rates = (0.0, 0.0)
+
+    def __enter__(self) -> _Progress:
+        self._live.__enter__()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._live.__exit__(None, None, None)
+
+    def update(
+        self, elapsed_s: float, session: RecordingSession, camera: DecoderCounters, losses: int
+    ) -> None:
+        now = (elapsed_s, session.images, session.samples)
+        if self._last is None or elapsed_s - self._last[0] >= 1.0:
+            if self._last is not None:
+                dt = elapsed_s - self._last[0]
+                self._rates = ((now[1] - self._last[1]) / dt, (now[2] - self._last[2]) / dt)
+            self._last = now
+        total = f"/{self._duration_s:g}" if self._duration_s else ""
+        drops = camera.missing_frames + camera.truncated
+        self._live.update(
+            Text(
+                f"recording {elapsed_s:5.1f}{total} s  images {session.images} "
+                f"({self._rates[0]:.1f}/s)  samples {session.samples} ({self._rates[1]:.0f}/s)  "
+                f"drops {drops}  anomalies {camera.anomalies}  link losses {losses}"
+            )
+        )
+
+
+def _collector_metadata(config: RecordConfig, started_ns: int) -> dict[str, str]:
+    blocks = [
+        {"name": b.name, "period_ms": b.period_ms, "variables": list(b.variables)}
+        for b in config.blocks
+    ]
+    return {
+        "version": __version__,
+        "radio_uri": config.radio_uri,
+        "camera_uri": config.camera_uri,
+        "log_config": json.dumps(blocks),
+        "camera_protocol": CAMERA_PROTOCOL,
+        "started_ns": str(started_ns),
+        "flush_interval_ms": str(config.flush_interval_ns // 1_000_000),
+    }
+
+
+def record(
+    config: RecordConfig,
+    *,
+    matcher: OnlineMatcher | None = None,
+    stop: threading.Event | None = None,
+    console: Console | None = None,
+) -> RecordResult:
+    """Record until ``config.duration_s``, SIGINT/SIGTERM or ``stop``; return what was written."""
+    if config.path.exists():
+        raise RecordingError(f"{str(config.path)!r} already exists; choose another --name or --out")
+    stop = stop or threading.Event()
+    events: queue.SimpleQueue[_Event] = queue.SimpleQueue()
+
+    def on_event(level: str, text: str) -> None:
+        events.put(LogEvent(level, text, time.time_ns()))
+
+    radio = RadioClient(
+        config.radio_uri,
+        config.blocks,
+        on_sample=events.put,
+        on_event=on_event,
+        connect_timeout_s=config.connect_timeout_s,
+        stall_timeout_s=config.stall_timeout_s,
+    )
+    camera = CameraClient(
+        config.camera_uri,
+        on_frame=events.put,
+        on_event=on_event,
+        connect_timeout_s=config.connect_timeout_s,
+        stall_timeout_s=config.stall_timeout_s,
+    )
+    try:
+        with _stop_on_signals(stop):
+            radio.connect()
+            camera.connect()
+            return _run(config, radio, camera, events, matcher, stop, console)
+    finally:
+        camera.close()
+        radio.close()
+
+
+def _run(
+    config: RecordConfig,
+    radio: RadioClient,
+    camera: CameraClient,
+    events: queue.SimpleQueue[_Event],
+    matcher: OnlineMatcher | None,
+    stop: threading.Event,
+    console: Console | None,
+) -> RecordResult:
+    part = PartFile(config.path)
+    sink = McapSink(
+        part.stream, clock_ns=time.monotonic_ns, flush_interval_ns=config.flush_interval_ns
+    )
+    started_ns = time.time_ns()
+    session = RecordingSession(sink, config, matcher, lambda: camera.decoder.counters)
+    for name, record_ in config.metadata.items():
+        sink.add_metadata(name, record_)
+    sink.add_metadata(topics.META_COLLECTOR, _collector_metadata(config, started_ns))
+    start_s = time.monotonic()
+    console = console or Console(stderr=True)
+    with _Progress(console, config.duration_s) as progress:
+        next_draw = 0.0
+        while not stop.is_set():
+            elapsed = time.monotonic() - start_s
+            if config.duration_s is not None and elapsed >= config.duration_s:
+                break
+            try:
+                session.handle(events.get(timeout=0.05))
+                while True:
+                    session.handle(events.get_nowait())
+            except queue.Empty:
+                pass
+            sink.maybe_flush()
+            if elapsed >= next_draw:
+                progress.update(
+                    elapsed, session, camera.decoder.counters, radio.losses + camera.losses
+                )
+                next_draw = elapsed + 0.25
+    seconds = time.monotonic() - start_s
+    camera.close()
+    radio.close()
+    while True:  # what the clients delivered before they stopped
+        try:
+            session.handle(events.get_nowait())
+        except queue.Empty:
+            break
+    if matcher is not None:
+        session.write_matches(matcher.finish())
+        sink.add_metadata(topics.META_SYNC, dict(matcher.metadata()))
+    counters = camera.decoder.counters
+    stats = {key: str(getattr(counters, key)) for key in DecoderCounters.__dataclass_fields__}
+    stats |= {
+        "radio_samples": str(session.samples),
+        "radio_connects": str(radio.connects),
+        "radio_losses": str(radio.losses),
+        "camera_connects": str(camera.connects),
+        "camera_losses": str(camera.losses),
+        "seconds": f"{seconds:.3f}",
+        "stopped_ns": str(time.time_ns()),
+    }
+    sink.add_metadata("recording_stats", stats)
+    sink.finish()
+    path = part.commit()
+    return RecordResult(
+        path=path,
+        seconds=seconds,
+        frames=session.frames,
+        images=session.images,
+        samples=session.samples,
+        matches=session.matches,
+        camera=counters,
+        radio_losses=radio.losses,
+        camera_losses=camera.losses,
+    )

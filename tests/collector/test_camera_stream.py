@@ -1,0 +1,190 @@
+"""The AI-deck stream decoder: annotated byte literals, real JPEGs, every split of the stream."""
+
+from __future__ import annotations
+
+import itertools
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from collector.camera_stream import (
+    DecodedFrame,
+    FrameStatus,
+    StreamDecoder,
+    parse_header,
+)
+from schemas.wire import NinaOrder
+from tests.collector.gap8_stream import random_jpeg, stream_writes
+
+# A minimal header: SOI, SOF0 and SOS (the GAP8's also has DQT and DHT; the decoder only needs
+# well-formed segments up to SOS and the size from SOF).
+HDR = bytes.fromhex(
+    "FFD8"  # SOI
+    "FFC0 000B 08 0002 0003 01 012200"  # SOF0, len 11: 8 bit, 2 rows × 3 columns, 1 component
+    "FFDA 0008 01 0100 003F00"  # SOS, len 8: 1 component, spectral 0..63
+)
+E0 = bytes.fromhex("1234 FF00")  # a non-final entropy chunk; FF is stuffed as FF 00
+E1 = bytes.fromhex("56")  # the final chunk
+TS42 = bytes.fromhex("2A00000000000000")  # u64 LE tick 42
+TS49 = bytes.fromhex("3100000000000000")  # tick 49
+FOOTER = bytes.fromhex("FFD9")
+JPEG = HDR + E0 + E1 + FOOTER  # what both frames reassemble into
+
+
+def always_decodes(jpeg: bytes, width: int, height: int) -> bool:
+    return True
+
+
+def decode_all(
+    writes: list[bytes], validate: bool = False
+) -> tuple[list[DecodedFrame], StreamDecoder]:
+    decoder = StreamDecoder() if validate else StreamDecoder(always_decodes)
+    frames: list[DecodedFrame] = []
+    for i, data in enumerate(writes):
+        frames += decoder.feed(data, host_receive_ns=1000 + i)
+    return frames, decoder
+
+
+def test_parse_header_reads_the_size_from_sof() -> None:
+    end, header = parse_header(HDR + b"\x00", 0)
+    assert end == len(HDR)
+    assert header is not None and (header.width, header.height) == (3, 2)
+    assert parse_header(HDR[:-3], 0) == (-1, None)  # needs more bytes
+    assert parse_header(bytes.fromhex("FFD8 2A00 0000"), 0) == (-2, None)  # not a header
+
+
+def test_order_a_stream_reassembles_every_frame() -> None:
+    # boot: frame 0 has no header before it; order A puts FF D9 before the final chunk
+    writes = [E0, FOOTER, E1 + TS42, HDR, E0, FOOTER, E1 + TS49, HDR]
+    frames, decoder = decode_all(writes)
+    assert [(f.seq, f.tick, f.status, f.nina_order) for f in frames] == [
+        (0, 42, FrameStatus.OK, NinaOrder.A),
+        (1, 49, FrameStatus.OK, NinaOrder.A),
+    ]
+    assert all(f.jpeg == JPEG for f in frames)
+    assert frames[0].headerless and not frames[1].headerless
+    assert frames[0].host_receive_ns == 1002  # the write holding its tick trailer
+    assert decoder.counters.order_a == 2 and decoder.counters.anomalies == 0
+
+
+def test_order_b_stream_reassembles_every_frame() -> None:
+    # order B (NINA >= 2021-03): final chunk + tick, then FF D9
+    writes = [HDR, E0, E1 + TS42, FOOTER, HDR, E0, E1 + TS49, FOOTER, HDR]
+    frames, decoder = decode_all(writes)
+    assert [(f.tick, f.nina_order, f.jpeg) for f in frames] == [
+        (42, NinaOrder.B, JPEG),
+        (49, NinaOrder.B, JPEG),
+    ]
+    assert decoder.nina_order is NinaOrder.B
+
+
+def test_phantom_soi_in_the_tick_trailer_is_skipped_and_counted() -> None:
+    # tick 0xD8FF is FF D8 00 .. on the wire: an SOI that starts no header
+    ts_phantom = bytes.fromhex("FFD8000000000000")
+    writes = [
+        HDR,
+        E0,
+        FOOTER,
+        E1 + ts_phantom,
+        HDR,
+        E0,
+        FOOTER,
+        E1 + bytes.fromhex("06D9"),
+        b"\0" * 6,
+        HDR,
+    ]
+    frames, decoder = decode_all(writes)
+    assert [f.tick for f in frames] == [0xD8FF, 0xD906]
+    assert all(f.status is FrameStatus.OK and f.jpeg == JPEG for f in frames)
+    assert decoder.counters.phantom_soi == 1
+
+
+def test_duplicate_tick_gap_and_reboot_epoch() -> None:
+    ticks = [7, 14, 21, 21, 49, 3]  # a duplicate, a gap of 3 frames, then the GAP8 reboots
+    writes = [HDR]
+    for tick in ticks:
+        writes += [E0, FOOTER, E1 + tick.to_bytes(8, "little"), HDR]
+    frames, decoder = decode_all(writes)
+    assert [f.status for f in frames] == [
+        FrameStatus.OK,
+        FrameStatus.OK,
+        FrameStatus.OK,
+        FrameStatus.DUPLICATE_TICK,
+        FrameStatus.OK,
+        FrameStatus.OK,
+    ]
+    assert [f.epoch for f in frames] == [0, 0, 0, 0, 0, 1]
+    counters = decoder.counters
+    assert (counters.duplicate_tick, counters.gaps, counters.missing_frames) == (1, 1, 3)
+    assert counters.epochs == 1
+
+
+def test_connection_loss_mid_frame_gives_a_truncated_frame() -> None:
+    decoder = StreamDecoder(always_decodes)
+    assert decoder.feed(HDR + E0 + FOOTER + E1 + TS42 + HDR + E0, 5) != []
+    (frame,) = decoder.end_of_connection(6)
+    assert (frame.status, frame.tick, frame.jpeg) == (FrameStatus.TRUNCATED, -1, b"")
+    # the next connection starts mid-stream: its first body is completed with the known header
+    frames = decoder.feed(E1 + TS49 + HDR, 7)
+    assert [(f.seq, f.tick, f.headerless) for f in frames] == [(2, 49, True)]
+    assert decoder.counters.truncated == 1
+
+
+def test_marker_in_entropy_data_is_undecodable() -> None:
+    writes = [HDR, bytes.fromhex("12FF34"), FOOTER, E1 + TS42, HDR]
+    frames, decoder = decode_all(writes)
+    assert [f.status for f in frames] == [FrameStatus.UNDECODABLE]
+    assert decoder.counters.undecodable == 1
+
+
+def test_every_single_split_point_gives_the_same_frames() -> None:
+    stream = b"".join(
+        [E0, FOOTER, E1 + bytes.fromhex("FFD8000000000000"), HDR, E0, FOOTER, E1 + TS49, HDR]
+    )
+    expected, _ = decode_all([stream])
+    assert len(expected) == 2
+    for cut in range(len(stream) + 1):
+        frames, decoder = decode_all([stream[:cut], stream[cut:]])
+        assert [(f.tick, f.jpeg, f.status) for f in frames] == [
+            (f.tick, f.jpeg, f.status) for f in expected
+        ], cut
+        assert decoder.counters.phantom_soi == 1
+
+
+@pytest.mark.parametrize("order", list(NinaOrder))
+def test_real_jpegs_come_back_byte_for_byte(order: NinaOrder) -> None:
+    rng = np.random.default_rng(4)
+    jpegs = [random_jpeg(rng) for _ in range(4)]
+    ticks = [100, 107, 113, 120]
+    frames, decoder = decode_all(stream_writes(jpegs, ticks, order, [300, 250]), validate=True)
+    # the last frame waits for the header that follows it, which stream_writes sends
+    assert [f.jpeg for f in frames] == jpegs  # reassembled, never re-encoded
+    assert [f.tick for f in frames] == ticks
+    assert all(f.status is FrameStatus.OK for f in frames)
+    assert decoder.counters.anomalies == 0
+
+
+_jpegs = [random_jpeg(np.random.default_rng(seed)) for seed in range(3)]
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    order=st.sampled_from(list(NinaOrder)),
+    ticks=st.lists(st.integers(0, 2**40), min_size=3, max_size=3, unique=True).map(sorted),
+    cuts=st.lists(st.integers(0, 10_000), max_size=12),
+)
+def test_any_split_of_the_stream_gives_the_same_frames(
+    order: NinaOrder, ticks: list[int], cuts: list[int]
+) -> None:
+    stream = b"".join(stream_writes(_jpegs, ticks, order, [256, 300]))
+    bounds = sorted({min(c, len(stream)) for c in cuts} | {0, len(stream)})
+    pieces = [stream[a:b] for a, b in itertools.pairwise(bounds)]
+    frames, decoder = decode_all(pieces, validate=True)
+    assert [f.jpeg for f in frames] == _jpegs
+    assert [f.tick for f in frames] == ticks
+    phantoms = sum(
+        tick.to_bytes(8, "little")[i : i + 2] == b"\xff\xd8" for tick in ticks for i in range(7)
+    )
+    assert decoder.counters.phantom_soi == phantoms

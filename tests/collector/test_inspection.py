@@ -1,0 +1,83 @@
+"""inspect: our recordings and foreign MCAP files, text and JSON."""
+
+from __future__ import annotations
+
+import io
+import json
+from pathlib import Path
+
+from mcap.writer import Writer
+from typer.testing import CliRunner
+
+from collector.cli import app
+from collector.inspection import inspect_stream
+from schemas import topics
+from tests.collector.mcap_samples import write_recording
+
+runner = CliRunner()
+
+
+def test_our_recording_has_rates_counts_and_metadata() -> None:
+    stream = io.BytesIO()
+    write_recording(stream, 2.0)
+    result = inspect_stream(stream, "mem.mcap")
+    by_topic = {s.topic: s for s in result.topics}
+    assert by_topic[topics.CAMERA_IMAGE].messages == 20
+    assert abs(by_topic[topics.CAMERA_IMAGE].rate_hz - 10.0) < 0.01
+    assert abs(by_topic["/stm32/range"].rate_hz - 100.0) < 0.1
+    assert by_topic[topics.SYNC_MATCH].messages == 0  # registered, no matcher in this test
+    assert by_topic[topics.CAMERA_IMAGE].gaps == 0
+    assert result.metadata["acquisition"]["light"] == "dark"
+    assert result.anomalies == {}
+    assert 1.9 < result.duration_s < 2.01
+
+
+def _foreign_file(times_ns: list[int]) -> bytes:
+    stream = io.BytesIO()
+    writer = Writer(stream, use_chunking=False)
+    writer.start(profile="ros2", library="someone-else")
+    schema = writer.register_schema("std_msgs/String", "ros2msg", b"string data")
+    channel = writer.register_channel("/chatter", "cdr", schema)
+    for t in times_ns:
+        writer.add_message(channel, t, b"\x00\x01", t)
+    writer.finish()
+    return stream.getvalue()
+
+
+def test_a_foreign_file_with_a_gap() -> None:
+    times = [i * 100_000_000 for i in range(10)] + [
+        3_000_000_000 + i * 100_000_000 for i in range(10)
+    ]
+    result = inspect_stream(io.BytesIO(_foreign_file(times)), "ros.mcap")
+    (chatter,) = result.topics
+    assert (chatter.topic, chatter.schema, chatter.message_encoding) == (
+        "/chatter",
+        "std_msgs/String",
+        "cdr",
+    )
+    assert chatter.messages == 20 and chatter.gaps == 1
+    assert chatter.longest_gap_ms is not None and abs(chatter.longest_gap_ms - 2100) < 1
+    assert result.profile == "ros2"
+
+
+def test_cli_inspect_json_and_text(tmp_path: Path) -> None:
+    path = tmp_path / "a.mcap"
+    stream = io.BytesIO()
+    write_recording(stream, 1.0)
+    path.write_bytes(stream.getvalue())
+    result = runner.invoke(app, ["inspect", str(path), "--json"])
+    assert result.exit_code == 0, result.output
+    doc = json.loads(result.output)
+    assert {t["topic"] for t in doc["topics"]} >= {topics.CAMERA_IMAGE, "/stm32/state"}
+    text = runner.invoke(app, ["inspect", str(path)])
+    assert text.exit_code == 0 and "/camera/image" in text.output and "light = dark" in text.output
+
+
+def test_cli_inspect_of_a_broken_file_is_one_line_and_suggests_recover(tmp_path: Path) -> None:
+    stream = io.BytesIO()
+    write_recording(stream, 1.0, finish=False)
+    path = tmp_path / "a.mcap.part"
+    path.write_bytes(stream.getvalue())
+    result = runner.invoke(app, ["inspect", str(path)])
+    assert result.exit_code == 2
+    assert result.output.count("\n") == 1 and "dronet-collect recover" in result.output
