@@ -1,0 +1,122 @@
+"""Pure. One segment of the clock model: fit ticks to host time in a window, place every message.
+
+The tick axis of an epoch is cut into segments of ``segment_ticks``; segment k is computed from
+the messages whose ticks lie in ``[k·S − W, (k+1)·S + W)`` only (frames: up to the segment's end),
+so an online matcher that waits for that window gets exactly the offline answer.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from collector.sync_clock import (
+    ClockLine,
+    fit_clock_line,
+    placement_stats,
+    refine_schedule,
+    truncated_normal_mean,
+)
+
+I64 = NDArray[np.int64]
+F64 = NDArray[np.float64]
+
+
+@dataclass(frozen=True, slots=True)
+class SegmentInput:
+    """The window of one segment (samples sorted by tick, host, block; frames by tick)."""
+
+    core_lo_tick: int
+    core_hi_tick: int  # exclusive
+    tick: I64
+    host_ns: I64
+    block: I64  # index into block_period_ns
+    block_period_ns: tuple[int, ...]
+    frame_tick: I64
+    frame_host_ns: I64
+    anchor_host_ns: float | None  # host time of tick 0 of the epoch; None: this segment sets it
+    previous_line: ClockLine | None
+    time_scale: float  # device ns per host ns
+    nominal_tick_ns: int
+    consistency_ticks: int
+
+
+@dataclass(frozen=True, slots=True)
+class SegmentResult:
+    line: ClockLine
+    anchor_host_ns: float
+    period_ns: float  # device ns per tick in this segment
+    sample_jitter_ns: float
+    frame_jitter_ns: float
+    core_samples: NDArray[np.bool_]  # mask over the window's samples
+    sample_t_ns: F64  # device ns of the core samples
+    snapped: NDArray[np.bool_]  # core samples placed on their block's log schedule
+    core_frames: NDArray[np.bool_]  # mask over the window's frames
+    frame_latch_ns: F64  # device ns of the core frames' latch
+    frame_consistent: NDArray[np.bool_]  # core frames whose host time agrees with their tick
+
+
+def window_line(inp: SegmentInput) -> ClockLine:
+    """The segment's tick→host line (the previous one if the window is nearly empty)."""
+    nominal = inp.nominal_tick_ns / inp.time_scale
+    if inp.tick.size < 8 and inp.previous_line is not None:
+        return inp.previous_line
+    return fit_clock_line(inp.tick, inp.host_ns, nominal_slope_ns=nominal)
+
+
+def place_segment(inp: SegmentInput) -> SegmentResult:
+    """Fit the window, then place the core samples and frames on the device clock."""
+    k = inp.time_scale
+    line = window_line(inp)
+    anchor = line.intercept_ns if inp.anchor_host_ns is None else inp.anchor_host_ns
+    period = line.slope_ns * k
+
+    def device(tick: F64) -> F64:
+        return k * (line.intercept_ns + line.slope_ns * tick - anchor)
+
+    tick = inp.tick.astype(np.float64)
+    lo = device(tick)
+    hi = device(tick + 1.0)
+    mu = k * (inp.host_ns.astype(np.float64) - anchor) + period / 2
+    stats = placement_stats(mu - lo, period)
+    coarse = truncated_normal_mean(lo, hi, mu - stats.offset_ns, stats.jitter_ns)
+    placed = coarse.copy()
+    snapped = np.zeros(tick.size, dtype=np.bool_)
+    for b, block_period in enumerate(inp.block_period_ns):
+        idx = np.flatnonzero(inp.block == b)
+        if idx.size == 0:
+            continue
+        order = idx[np.argsort(coarse[idx], kind="stable")]
+        t_b, ok_b = refine_schedule(
+            coarse[order], lo[order], hi[order], float(block_period), stats.jitter_ns
+        )
+        placed[order] = t_b
+        snapped[order] = ok_b
+    core = (inp.tick >= inp.core_lo_tick) & (inp.tick < inp.core_hi_tick)
+
+    f_tick = inp.frame_tick.astype(np.float64)
+    f_lo = device(f_tick)
+    f_hi = device(f_tick + 1.0)
+    f_mu = k * (inp.frame_host_ns.astype(np.float64) - anchor) + period / 2
+    f_u = f_mu - f_lo
+    consistent = np.abs(f_u - period / 2) <= inp.consistency_ticks * max(period, 1.0)
+    f_stats = placement_stats(f_u[consistent], period)
+    offset = f_stats.offset_ns if math.isfinite(f_stats.jitter_ns) else 0.0
+    latch = truncated_normal_mean(f_lo, f_hi, f_mu - offset, f_stats.jitter_ns)
+    f_core = (inp.frame_tick >= inp.core_lo_tick) & (inp.frame_tick < inp.core_hi_tick)
+    return SegmentResult(
+        line=line,
+        anchor_host_ns=anchor,
+        period_ns=period,
+        sample_jitter_ns=stats.jitter_ns,
+        frame_jitter_ns=f_stats.jitter_ns,
+        core_samples=core,
+        sample_t_ns=placed[core],
+        snapped=snapped[core],
+        core_frames=f_core,
+        frame_latch_ns=latch[f_core],
+        frame_consistent=consistent[f_core],
+    )
