@@ -26,7 +26,12 @@ from numpy.typing import NDArray
 from viser._messages import HotkeyKey
 
 from labeling import browse_state as bs
-from labeling.browse_data import SequenceSource, read_overrides, write_overrides
+from labeling.browse_data import (
+    COLLISION_THRESHOLD_MM,
+    SequenceSource,
+    read_overrides,
+    write_overrides,
+)
 from labeling.errors import BrowseError
 from schemas.wire import IMAGE_HEIGHT, IMAGE_WIDTH
 
@@ -77,7 +82,7 @@ class BrowseApp:
         self._lock = threading.RLock()
         self._state = bs.initial_state(source.sequences())
         self._track: bs.SequenceTrack | None = None
-        self._x_s = np.zeros(0, dtype=np.float32)
+        self._x_s = self._range_f32 = self._yaw_f32 = self._threshold = np.zeros(0, np.float32)
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._server = viser.ViserServer(host=host, port=port, label="dronet-collect browse")
@@ -211,6 +216,10 @@ class BrowseApp:
             command.on_trigger(self._guard(_ignore_event(actions[action])))
 
         scene = self._server.scene
+        # Lines and a frustum need no HDRI lighting or shadows; without them software WebGL
+        # (headless Chromium, GPU-less laptops) stays responsive.
+        scene.configure_environment_map(hdri=None)
+        scene.configure_default_lights(cast_shadow=False)
         scene.add_grid("/grid", width=20.0, height=20.0, cell_size=1.0)
         self._path = scene.add_line_segments(
             "/trajectory",
@@ -229,6 +238,8 @@ class BrowseApp:
             color=(20, 20, 20),
             image=_blank_image(),
             format="jpeg",
+            cast_shadow=False,
+            receive_shadow=False,
         )
 
     def _add_plot(
@@ -290,6 +301,9 @@ class BrowseApp:
         overrides = read_overrides(self._source.overrides_path(acquisition_id), acquisition_id)
         self._track = track
         self._x_s = bs.relative_seconds(track.t_exposure_ns).astype(np.float32)
+        self._range_f32 = track.range_mm.astype(np.float32)
+        self._yaw_f32 = track.yaw_rate.astype(np.float32)
+        self._threshold = np.full(len(track), float(COLLISION_THRESHOLD_MM), dtype=np.float32)
         self._state = bs.open_sequence(self._state, track, overrides)
         self._render_all()
 
@@ -422,11 +436,8 @@ class BrowseApp:
         self._info.content = bs.describe_frame(state, track)
         edit = bs.frame_edit(state, int(track.frame_seq[i]))
         self._delete.label = "undelete frame (X)" if edit.deleted else "delete frame (X)"
-        x = self._x_s
-        range_mm = track.range_mm.astype(np.float32)
-        yaw = track.yaw_rate.astype(np.float32)
-        threshold = np.full(x.shape[0], 2000.0, dtype=np.float32)
-        self._plot_range.data = _plot_data(x, range_mm, _cursor(range_mm, i), threshold)
+        x, range_mm, yaw = self._x_s, self._range_f32, self._yaw_f32
+        self._plot_range.data = _plot_data(x, range_mm, _cursor(range_mm, i), self._threshold)
         self._plot_yaw.data = _plot_data(x, yaw, _cursor(yaw, i))
         self._plot_collision.data = _plot_data(
             x, self._collision_series, _cursor(self._collision_series, i), self._deleted_series
@@ -466,7 +477,9 @@ def _ignore_event(action: Callable[[], None]) -> Callable[[Any], None]:
 
 
 def _cursor(values: NDArray[np.float32], index: int) -> NDArray[np.float32]:
-    return bs.cursor_series(values.astype(np.float64), index).astype(np.float32)
+    out = np.full(values.shape[0], np.nan, dtype=np.float32)
+    out[index] = values[index]
+    return out
 
 
 def _set_value(handle: Any, value: object) -> None:

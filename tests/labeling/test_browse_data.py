@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from pathlib import Path
 
 import cv2
@@ -21,6 +22,7 @@ from labeling.browse_data import (
     read_overrides,
     write_overrides,
 )
+from labeling.browse_state import FilterField
 from labeling.browse_view import BrowseApp
 from labeling.errors import BrowseError
 from schemas.overrides import FrameEdit, Overrides, parse_overrides
@@ -205,3 +207,41 @@ def test_concurrent_edits_all_land_in_the_sidecar(tmp_path: Path) -> None:
         assert reopened.state.overrides == sidecar
     finally:
         reopened.close()
+
+
+@pytest.mark.slow
+def test_play_follows_the_recorded_times_and_stops_at_the_end(tmp_path: Path) -> None:
+    write_acquisition(tmp_path, "acq0", n_frames=8, seed=1)  # ~0.7 s of flight
+    viewer = BrowseApp(open_source(tmp_path), port=0)
+    try:
+        viewer.set_playing(True)
+        assert viewer.state.playing
+        deadline = time.monotonic() + 30.0
+        while viewer.state.playing:
+            assert time.monotonic() < deadline, "playback never reached the end"
+            time.sleep(0.05)
+        assert viewer.state.frame_index == 7
+        viewer.set_playing(True)  # at the end: rewinds and plays again
+        assert viewer.state.playing and viewer.state.frame_index == 0
+        viewer.step(+1)  # stepping pauses
+        assert not viewer.state.playing and viewer.state.frame_index == 1
+    finally:
+        viewer.close()
+
+
+@pytest.mark.slow
+def test_filters_reopen_the_first_matching_sequence(tmp_path: Path) -> None:
+    write_session(tmp_path, 3, n_frames=5)
+    viewer = BrowseApp(open_source(tmp_path), port=0)
+    try:
+        infos = {s.acquisition_id: s.characteristics for s in viewer.state.sequences}
+        assert viewer.state.current == "acq00"
+        other = next(str(c.light) for c in infos.values() if c.light != infos["acq00"].light)
+        viewer.set_filter(FilterField.LIGHT, other)
+        expected = sorted(a for a, c in infos.items() if str(c.light) == other)
+        assert viewer.state.current == expected[0]
+        assert viewer.state.frame_index == 0 and viewer.state.n_frames == 5
+        viewer.set_filter(FilterField.LIGHT, "any")
+        assert viewer.state.current == expected[0]  # still visible: stays open
+    finally:
+        viewer.close()
