@@ -63,10 +63,13 @@ class CameraClient:
         self.connects = 0
         self.losses = 0
 
-    def connect(self) -> None:
+    def connect(self, cancel: threading.Event | None = None) -> None:
         """Connect within the timeout (retrying refusals), or raise RecordingError."""
+        cancel = cancel or self._stop
         deadline = time.monotonic() + self._connect_timeout_s
         while True:
+            if cancel.is_set():
+                raise RecordingError(f"interrupted while connecting to camera {self.uri!r}")
             try:
                 self._sock = self._open(max(0.05, deadline - time.monotonic()))
                 break
@@ -77,7 +80,7 @@ class CameraClient:
                         f"{self._connect_timeout_s:g} s ({err.strerror or err}); start the "
                         f"AI-deck or `dronet-collect emulate`, or check --camera"
                     ) from err
-                self._stop.wait(min(BACKOFF_START_S, max(0.0, deadline - time.monotonic())))
+                cancel.wait(min(BACKOFF_START_S, max(0.0, deadline - time.monotonic())))
         self._thread = threading.Thread(target=self._run, name="camera", daemon=True)
         self._thread.start()
 

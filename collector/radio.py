@@ -132,12 +132,18 @@ class RadioClient:
         self.samples = 0
 
     # ------------------------------------------------------------------------------ lifetime
-    def connect(self) -> None:
-        """Connect within the timeout and start logging, or raise RecordingError."""
+    def connect(self, cancel: threading.Event | None = None) -> None:
+        """Connect within the timeout and start logging, or raise RecordingError.
+
+        Setting ``cancel`` (SIGINT while connecting) gives up at once.
+        """
         _init_drivers()
+        cancel = cancel or self._stop
         deadline = time.monotonic() + self._connect_timeout_s
         error = ""
         while True:
+            if cancel.is_set():
+                raise RecordingError(f"interrupted while connecting to radio {self.uri!r}")
             left = deadline - time.monotonic()
             if left <= 0:
                 raise RecordingError(
@@ -146,11 +152,11 @@ class RadioClient:
                     f"`dronet-collect emulate`, or check --radio"
                 )
             link = _Link(self.uri)
-            if link.open(left, self._stop):
+            if link.open(left, cancel):
                 break
             error = link.error
             link.close()
-            self._stop.wait(min(BACKOFF_START_S, max(0.0, deadline - time.monotonic())))
+            cancel.wait(min(BACKOFF_START_S, max(0.0, deadline - time.monotonic())))
         try:
             self._start_logging(link)
         except RecordingError:

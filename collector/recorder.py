@@ -339,8 +339,8 @@ def record(
     )
     try:
         with _stop_on_signals(stop):
-            radio.connect()
-            camera.connect()
+            radio.connect(cancel=stop)
+            camera.connect(cancel=stop)
             return _run(config, radio, camera, events, matcher, stop, console)
     finally:
         camera.close()
