@@ -136,8 +136,10 @@ class BrowseApp:
             if new.current is None and (first := bs.first_visible(new)) is not None:
                 self._state = new
                 self._open(first)
-            else:
-                self._apply(new)
+                return
+            if new.current is None:
+                self._track = None  # nothing passes: nothing to show or edit
+            self._apply(new)
 
     def toggle_collision(self) -> None:
         with self._lock:
@@ -324,6 +326,8 @@ class BrowseApp:
         with self._server.atomic():
             if new.filters != old.filters or new.current != old.current:
                 self._render_listing()
+            if new.current != old.current:
+                self._render_sequence()
             if new.overrides != old.overrides:
                 self._render_labels()
             if new.frame_index != old.frame_index or new.overrides != old.overrides:
@@ -353,6 +357,7 @@ class BrowseApp:
         for handle in (self._prev, self._next, self._play, self._collision, self._delete):
             handle.disabled = empty
         self._slider.disabled = empty
+        self._image.visible = not empty
         if empty or track is None:
             _set_value(self._slider, 0)
             self._sequence_info.content = "no acquisition passes the filters"
@@ -420,7 +425,7 @@ class BrowseApp:
     def _render_frame(self) -> None:
         state, track = self._state, self._track
         if state.current is None or track is None or len(track) == 0:
-            self._info.content = bs.describe_frame(state, track) if track else "no sequence"
+            self._info.content = "**no sequence** — no acquisition passes the filters"
             return
         i = state.frame_index
         jpeg = self._source.jpeg(track.acquisition_id, i)

@@ -245,3 +245,20 @@ def test_filters_reopen_the_first_matching_sequence(tmp_path: Path) -> None:
         assert viewer.state.current == expected[0]  # still visible: stays open
     finally:
         viewer.close()
+
+
+@pytest.mark.slow
+def test_a_filter_nothing_passes_leaves_nothing_to_edit(tmp_path: Path) -> None:
+    write_session(tmp_path, 2, n_frames=5)
+    viewer = BrowseApp(open_source(tmp_path), port=0)
+    try:
+        viewer.set_filter(FilterField.SCENARIO, "no-such-scenario")
+        assert viewer.state.current is None and viewer.state.n_frames == 0
+        viewer.toggle_collision()
+        viewer.toggle_deleted()
+        viewer.step(+1)
+        assert not list(tmp_path.glob("*.overrides.json"))
+        viewer.set_filter(FilterField.SCENARIO, "any")
+        assert viewer.state.current == "acq00"
+    finally:
+        viewer.close()

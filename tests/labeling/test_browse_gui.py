@@ -208,6 +208,17 @@ def test_page_shows_recorded_frames_plots_and_stays_local(
             "() => document.querySelectorAll('[role=alert]').forEach(e => e.remove())"
         )
         page.page.screenshot(path=str(ARTIFACTS / "browse.png"))
+        # A metadata filter narrows the list and opens the first sequence that passes.
+        dark = next(a for a in session if str(a.characteristics.light) == "dark")
+        _choose(page, "light", "dark")
+        page.wait_text(f"{dark.acquisition_id} · ")
+        page.wait_text(f"frame 0 / {N_FRAMES - 1}")
+        page.wait_frame(render_frame(0, dark.frames[0]))
+        _choose(page, "light", "any")
+        other = next(a for a in session if a is not dark)
+        _choose_sequence(page, other.acquisition_id)
+        page.wait_frame(render_frame(0, other.frames[0]))
+
         assert page.external_requests() == []
         page.page.close()
     finally:
@@ -215,16 +226,18 @@ def test_page_shows_recorded_frames_plots_and_stays_local(
 
 
 def test_collision_toggle_is_saved_and_survives_a_restart(
-    session: list[FixtureAcquisition], browser_context: Any
+    session: list[FixtureAcquisition], browser_context: Any, tmp_path: Path
 ) -> None:
+    # One acquisition in its own directory: it opens first, no selecting needed.
+    directory = tmp_path / "one"
+    directory.mkdir()
     acq = session[1]
-    sidecar = acq.path.with_name("acq01.overrides.json")
-    sidecar.unlink(missing_ok=True)
+    shutil.copy(acq.path, directory / acq.path.name)
+    sidecar = directory / f"{acq.acquisition_id}.overrides.json"
     frame = next(i for i, f in enumerate(acq.frames) if f.range_status == 0 and f.range_mm < 2000)
-    server = Server(acq.path.parent)
+    server = Server(directory)
     try:
         page = Page(browser_context, server.url)
-        _choose_sequence(page, "acq01")
         slider = page.slider_input()
         slider.fill(str(frame))
         slider.press("Enter")
@@ -239,10 +252,9 @@ def test_collision_toggle_is_saved_and_survives_a_restart(
     finally:
         server.stop()
 
-    server = Server(acq.path.parent)
+    server = Server(directory)
     try:
         page = Page(browser_context, server.url)
-        _choose_sequence(page, "acq01")
         slider = page.slider_input()
         slider.fill(str(frame))
         slider.press("Enter")
@@ -269,14 +281,18 @@ def _plot(plots: list[dict[str, Any]], series_label: str) -> dict[str, Any]:
     return found
 
 
-def _choose_sequence(page: Page, acquisition_id: str) -> None:
-    """Pick a sequence in the dropdown (a Mantine select: click it, then the option)."""
+def _choose(page: Page, label: str, option: str) -> None:
+    """Pick an option of a dropdown (a Mantine select: click it, then the option)."""
     select = (
-        page.page.locator("label", has_text="sequence")
+        page.page.locator("label", has_text=label)
         .locator("xpath=ancestor::div[contains(@class,'Flex-root')][1]")
         .locator("input:not([type='hidden'])")
         .first
     )
     select.click()
-    page.page.get_by_role("option", name=acquisition_id).click()
+    page.page.get_by_role("option", name=option, exact=True).click()
+
+
+def _choose_sequence(page: Page, acquisition_id: str) -> None:
+    _choose(page, "sequence", acquisition_id)
     page.wait_text(f"{acquisition_id} · ")
