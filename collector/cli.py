@@ -12,7 +12,7 @@ from typing import Annotated, Any
 import typer
 import typer.core
 
-from collector import __version__, recording_cli
+from collector import __version__, recording_cli, sync_cli
 from firmware_stubs import cli as firmware_cli
 from labeling import browse_cli
 from labeling import cli as labeling_cli
@@ -42,7 +42,13 @@ app = typer.Typer(
     help="Record, synchronise, label and export nano-drone visual-navigation datasets "
     "(Crazyflie 2.1 + AI-deck, PULP-Dronet v3 style). Works with no drone: `emulate` plays one.",
 )
-for sub_app in (firmware_cli.app, recording_cli.app, labeling_cli.app, browse_cli.app):
+for sub_app in (
+    firmware_cli.app,
+    recording_cli.app,
+    labeling_cli.app,
+    browse_cli.app,
+    sync_cli.app,
+):
     app.add_typer(sub_app)
 
 

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import datetime as dt
+import json
 from pathlib import Path
 from typing import Annotated
 
@@ -14,6 +15,10 @@ from collector.inspection import format_inspection, inspect_file
 from collector.metadata import build_metadata
 from collector.recorder import RecordConfig, record
 from collector.recover import recover_file
+from collector.sync_io import read_matches
+from collector.sync_online import recorder_matcher
+from collector.sync_plot import write_residual_histogram
+from collector.sync_report import format_sync_quality, sync_quality
 from schemas.wire import DEFAULT_CAMERA_URI, DEFAULT_RADIO_URI, REAL_CAMERA_URI, REAL_RADIO_URI
 
 EXIT_LOST = 3
@@ -75,7 +80,7 @@ def record_command(
         connect_timeout_s=connect_timeout,
         metadata=metadata,
     )
-    result = record(config)
+    result = record(config, matcher=recorder_matcher(config.blocks, config.metadata))
     typer.echo(result.summary_line())
 
 
@@ -83,13 +88,21 @@ def record_command(
 def inspect_command(
     file: Annotated[Path, typer.Argument(exists=True, dir_okay=False, help="Any MCAP file.")],
     as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of text.")] = False,
+    plot: Annotated[
+        Path | None, typer.Option("--plot", help="Write the sync residual histogram (PNG) here.")
+    ] = None,
 ) -> None:
-    """Duration, messages and rates per topic, gaps, anomalies and metadata of an MCAP file."""
+    """Duration, messages and rates per topic, gaps, anomalies and metadata of an MCAP file,
+    and its sync quality (drift, latency, residual percentiles, unmatched frames)."""
     result = inspect_file(file)
+    matches, sync_metadata = read_matches(file)
+    quality = sync_quality(matches, sync_metadata)
+    if plot is not None:
+        write_residual_histogram(plot, matches, quality, file.name)
     if as_json:
-        typer.echo(result.to_json())
+        typer.echo(json.dumps({**json.loads(result.to_json()), "sync": quality.to_dict()}))
     else:
-        typer.echo("\n".join(format_inspection(result)))
+        typer.echo("\n".join([*format_inspection(result), *format_sync_quality(quality)]))
 
 
 @app.command("recover")

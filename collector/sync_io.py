@@ -1,0 +1,296 @@
+"""Adapter. Recordings in and out of the sync stage: MCAP → tables, tables → a resynced MCAP.
+
+``read_recording`` decodes what :func:`collector.sync.synchronise` needs from one acquisition
+(frames with their image motion, every log block, the emulator's time scale); ``write_resynced``
+copies a recording record by record (schemas, channels, messages, attachments, metadata) except
+the ``/sync/match`` channel and the ``sync`` metadata record, which it writes anew, atomically.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Iterable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import cv2
+import numpy as np
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from google.protobuf.message import DecodeError
+from mcap.reader import make_reader
+from mcap.records import Channel, Message, Metadata
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, IndexType, Writer
+from numpy.typing import NDArray
+
+from collector.errors import RecordingError, SyncError
+from collector.mcap_io import READ_ERRORS, write_atomically
+from collector.sync import FrameTable, StateTable, SyncConfig
+from collector.sync_image import column_profile, profile_shift_px
+from collector.sync_match import SyncMatch
+from schemas import topics
+from schemas.json_schemas import SYNC_MATCH_FILE, load_schema
+from schemas.wire import LOG_BLOCKS, LogBlockSpec
+
+F64 = NDArray[np.float64]
+
+
+class ImageMotion:
+    """Horizontal shift of each decoded frame against the previous decodable one (px)."""
+
+    def __init__(self) -> None:
+        self._previous: F64 | None = None
+
+    def shift_px(self, jpeg: bytes) -> float:
+        profile = _profile(jpeg)
+        previous, self._previous = self._previous, profile
+        if profile is None or previous is None:
+            return math.nan
+        return profile_shift_px(previous, profile)
+
+
+def _profile(jpeg: bytes) -> F64 | None:
+    if not jpeg:
+        return None
+    gray = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
+    if gray is None:
+        return None
+    profile: F64 = column_profile(np.asarray(gray, dtype=np.uint8))
+    return profile if profile.size else None
+
+
+@dataclass(frozen=True, slots=True)
+class Recording:
+    frames: FrameTable
+    states: tuple[StateTable, ...]
+    metadata: dict[str, dict[str, str]]
+
+    def time_scale(self) -> float:
+        """The emulator's ``--time-scale`` (device ns per host ns); 1 for a real drone."""
+        raw = self.metadata.get(topics.META_EMULATOR, {}).get("time_scale", "1")
+        try:
+            scale = float(raw)
+        except ValueError:
+            return 1.0
+        return scale if scale > 0 else 1.0
+
+
+def blocks_of(metadata: Mapping[str, Mapping[str, str]]) -> tuple[LogBlockSpec, ...]:
+    """The LogConfigs a recording was made with (``collector`` metadata), else the defaults."""
+    raw = metadata.get(topics.META_COLLECTOR, {}).get("log_config")
+    if not raw:
+        return LOG_BLOCKS
+    try:
+        return tuple(
+            LogBlockSpec(b["name"], int(b["period_ms"]), tuple(b["variables"]))
+            for b in json.loads(raw)
+        )
+    except (ValueError, KeyError, TypeError):
+        return LOG_BLOCKS
+
+
+def read_recording(path: Path, progress: Callable[[int], None] | None = None) -> Recording:
+    """Frames, log blocks and metadata of one recording (raises RecordingError on a bad file)."""
+    try:
+        with path.open("rb") as stream:
+            return _read(stream, progress)
+    except OSError as err:
+        raise RecordingError(f"cannot read {str(path)!r}: {err}") from err
+    except READ_ERRORS as err:
+        raise RecordingError(
+            f"cannot read {str(path)!r} as MCAP ({err}); if the recording crashed, run "
+            f"`dronet-collect recover {path}` first"
+        ) from err
+
+
+def _read(stream: IO[bytes], progress: Callable[[int], None] | None) -> Recording:
+    reader = make_reader(stream)
+    metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    blocks = blocks_of(metadata)
+    by_topic = {topics.log_block_topic(b.name): b for b in blocks}
+    frames: list[dict[str, Any]] = []
+    images: dict[int, bytes] = {}
+    rows: dict[str, list[dict[str, Any]]] = {b.name: [] for b in blocks}
+    wanted = [topics.CAMERA_FRAME, topics.CAMERA_IMAGE, *by_topic]
+    count = 0
+    for _, channel, message in reader.iter_messages(topics=wanted, log_time_order=True):
+        count += 1
+        if progress is not None and count % 1000 == 0:
+            progress(1000)
+        if channel.topic == topics.CAMERA_FRAME:
+            frames.append(json.loads(message.data))
+        elif channel.topic == topics.CAMERA_IMAGE:
+            try:
+                images[message.log_time] = CompressedImage.FromString(message.data).data
+            except DecodeError:
+                continue
+        else:
+            rows[by_topic[channel.topic].name].append(json.loads(message.data))
+    if not frames:
+        raise SyncError(f"no {topics.CAMERA_FRAME!r} messages: nothing to match")
+    frames.sort(key=lambda f: int(f["seq"]))
+    motion = ImageMotion()
+    shifts = [motion.shift_px(images.get(int(f["host_receive_ns"]), b"")) for f in frames]
+    table = FrameTable(
+        seq=np.asarray([f["seq"] for f in frames], dtype=np.int64),
+        tick=np.asarray([f["tick"] for f in frames], dtype=np.int64),
+        host_ns=np.asarray([f["host_receive_ns"] for f in frames], dtype=np.int64),
+        shift_px=np.asarray(shifts, dtype=np.float64),
+        ok=np.asarray([f.get("status", "ok") == "ok" for f in frames], dtype=np.bool_),
+    )
+    states = tuple(_state_table(spec, rows[spec.name]) for spec in blocks)
+    return Recording(table, states, metadata)
+
+
+def _state_table(spec: LogBlockSpec, rows: list[dict[str, Any]]) -> StateTable:
+    values: dict[str, F64] = {}
+    for full_name in spec.variables:
+        group, _, name = full_name.partition(".")
+        column = [(r.get(group) or {}).get(name) for r in rows]
+        values[full_name] = np.asarray(
+            [math.nan if v is None else float(v) for v in column], dtype=np.float64
+        )
+    return StateTable(
+        spec,
+        np.asarray([r["tick_raw"] for r in rows], dtype=np.int64).reshape(-1),
+        np.asarray([r["host_receive_ns"] for r in rows], dtype=np.int64).reshape(-1),
+        values,
+    )
+
+
+def config_for(recording: Recording, base: SyncConfig) -> SyncConfig:
+    """``base`` with the recording's time scale (unless ``base`` already sets one)."""
+    if base.time_scale != 1.0:
+        return base
+    from dataclasses import replace
+
+    return replace(base, time_scale=recording.time_scale())
+
+
+def match_json(match: SyncMatch) -> bytes:
+    return json.dumps(match.to_json(), separators=(",", ":"), allow_nan=False).encode()
+
+
+def write_resynced(
+    source: Path, out: Path, matches: Iterable[SyncMatch], sync_metadata: Mapping[str, str]
+) -> int:
+    """Copy ``source`` to ``out`` with a new ``/sync/match`` channel; returns messages written."""
+    bodies = [(m.host_receive_ns, max(m.t_exposure_ns, 0), match_json(m)) for m in matches]
+    written = 0
+
+    def write(stream: IO[bytes]) -> None:
+        nonlocal written
+        with source.open("rb") as src:
+            written = _copy(src, stream, bodies, sync_metadata)
+
+    try:
+        write_atomically(out, write)
+    except READ_ERRORS as err:
+        raise RecordingError(f"cannot read {str(source)!r} as MCAP: {err}") from err
+    return written
+
+
+def _copy(
+    src: IO[bytes],
+    dst: IO[bytes],
+    bodies: list[tuple[int, int, bytes]],
+    sync_metadata: Mapping[str, str],
+) -> int:
+    reader = make_reader(src)
+    summary = reader.get_summary()
+    header = reader.get_header()
+    writer = Writer(
+        dst,
+        compression=CompressionType.ZSTD,
+        index_types=IndexType.ALL,
+        enable_crcs=True,
+        enable_data_crcs=True,
+    )
+    writer.start(profile=header.profile, library=header.library)
+    schema_ids: dict[int, int] = {}
+    channel_ids: dict[int, int] = {}
+    if summary is not None:
+        for known in summary.schemas.values():
+            schema_ids[known.id] = writer.register_schema(known.name, known.encoding, known.data)
+        for channel in summary.channels.values():
+            if channel.topic == topics.SYNC_MATCH:
+                continue
+            channel_ids[channel.id] = writer.register_channel(
+                channel.topic,
+                channel.message_encoding,
+                schema_ids.get(channel.schema_id, 0),
+                dict(channel.metadata),
+            )
+    match_schema = writer.register_schema(
+        topics.SCHEMA_SYNC_MATCH, "jsonschema", load_schema(SYNC_MATCH_FILE)
+    )
+    match_channel = writer.register_channel(topics.SYNC_MATCH, "json", match_schema)
+    pending = sorted(bodies)
+    next_match = 0
+    for schema, channel, message in reader.iter_messages(log_time_order=True):
+        if channel.topic == topics.SYNC_MATCH:
+            continue
+        while next_match < len(pending) and pending[next_match][0] <= message.log_time:
+            log_time, publish_time, data = pending[next_match]
+            writer.add_message(match_channel, log_time, data, publish_time, next_match)
+            next_match += 1
+        if channel.id not in channel_ids:  # a file without a summary: register as we go
+            if schema is not None and schema.id not in schema_ids:
+                schema_ids[schema.id] = writer.register_schema(
+                    schema.name, schema.encoding, schema.data
+                )
+            channel_ids[channel.id] = writer.register_channel(
+                channel.topic,
+                channel.message_encoding,
+                schema_ids.get(channel.schema_id, 0),
+                dict(channel.metadata),
+            )
+        writer.add_message(
+            channel_ids[channel.id],
+            message.log_time,
+            message.data,
+            message.publish_time,
+            message.sequence,
+        )
+    for log_time, publish_time, data in pending[next_match:]:
+        writer.add_message(match_channel, log_time, data, publish_time, next_match)
+        next_match += 1
+    for attachment in reader.iter_attachments():
+        writer.add_attachment(
+            attachment.create_time, attachment.log_time, attachment.name,
+            attachment.media_type, attachment.data,
+        )  # fmt: skip
+    for record in reader.iter_metadata():
+        if record.name != topics.META_SYNC:
+            writer.add_metadata(record.name, dict(record.metadata))
+    writer.add_metadata(topics.META_SYNC, dict(sync_metadata))
+    writer.finish()  # type: ignore[no-untyped-call]
+    return len(pending)
+
+
+def read_matches(path: Path) -> tuple[list[SyncMatch], dict[str, str]]:
+    """The ``/sync/match`` messages (frame order) and ``sync`` metadata record of a file.
+
+    Reads records in file order, so a truncated file yields what it holds up to the damage.
+    """
+    channels: set[int] = set()
+    matches: list[SyncMatch] = []
+    sync_metadata: dict[str, str] = {}
+    try:
+        with path.open("rb") as stream:
+            try:
+                for record in StreamReader(stream, skip_magic=False).records:
+                    if isinstance(record, Channel) and record.topic == topics.SYNC_MATCH:
+                        channels.add(record.id)
+                    elif isinstance(record, Message) and record.channel_id in channels:
+                        matches.append(SyncMatch.from_json(json.loads(record.data)))
+                    elif isinstance(record, Metadata) and record.name == topics.META_SYNC:
+                        sync_metadata = dict(record.metadata)
+            except READ_ERRORS:
+                pass  # damaged tail: keep what was read (inspect reports the damage itself)
+    except OSError as err:
+        raise RecordingError(f"cannot read {str(path)!r}: {err}") from err
+    matches.sort(key=lambda m: m.frame_seq)
+    return matches, sync_metadata

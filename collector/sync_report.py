@@ -1,0 +1,99 @@
+"""Pure. Sync quality of a recording, for ``inspect``: drift, latency, residuals, unmatched frames.
+
+Built from the ``/sync/match`` messages and the ``sync`` metadata record, so it reports what a
+recording *holds* (online matches, or a ``resync``'s), not what a new run would compute.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from collector.sync_match import SyncMatch
+
+MS = 1e6
+
+
+@dataclass(frozen=True, slots=True)
+class SyncQuality:
+    frames: int
+    matched: int
+    unmatched: int
+    epochs: int  # camera epochs seen in the matches
+    residual_p50_ms: float  # |t_state − t_exposure| percentiles over matched frames
+    residual_p90_ms: float
+    residual_p99_ms: float
+    residual_max_ms: float
+    drift_ppm: float  # from the sync metadata record (NaN when absent)
+    tick_period_ms: float
+    latency_ms: float
+    latency_source: str
+    sample_jitter_ms: float
+
+    def to_dict(self) -> dict[str, object]:
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in asdict(self).items()}  # fmt: skip
+
+
+def _num(record: Mapping[str, str], key: str, scale: float = 1.0) -> float:
+    try:
+        return float(record[key]) / scale
+    except (KeyError, ValueError):
+        return math.nan
+
+
+def sync_quality(matches: Sequence[SyncMatch], sync_metadata: Mapping[str, str]) -> SyncQuality:
+    """Summarise the matches: ``sync_quality([], {})`` is all zeros and NaNs."""
+    residual = np.asarray(
+        [abs(m.residual_ns) for m in matches if m.matched and m.residual_ns is not None],
+        dtype=np.float64,
+    )
+    pct = np.percentile(residual, [50, 90, 99, 100]) / MS if residual.size else np.full(4, math.nan)
+    matched = sum(1 for m in matches if m.matched)
+    return SyncQuality(
+        frames=len(matches),
+        matched=matched,
+        unmatched=len(matches) - matched,
+        epochs=len({m.epoch for m in matches}),
+        residual_p50_ms=float(pct[0]),
+        residual_p90_ms=float(pct[1]),
+        residual_p99_ms=float(pct[2]),
+        residual_max_ms=float(pct[3]),
+        drift_ppm=_num(sync_metadata, "drift_ppm"),
+        tick_period_ms=_num(sync_metadata, "tick_period_ns", MS),
+        latency_ms=_num(sync_metadata, "latency_ns", MS),
+        latency_source=sync_metadata.get("latency_source", "unknown"),
+        sample_jitter_ms=_num(sync_metadata, "sample_jitter_ns", MS),
+    )
+
+
+def format_sync_quality(q: SyncQuality) -> list[str]:
+    """Lines for the terminal."""
+    if q.frames == 0:
+        return ["sync: no /sync/match messages (run `dronet-collect resync FILE`)"]
+    return [
+        (
+            f"sync: {q.matched}/{q.frames} frames matched, {q.unmatched} unmatched, "
+            f"{q.epochs} camera epoch(s)"
+        ),
+        (
+            f"  tick period {q.tick_period_ms:.4f} ms (drift {q.drift_ppm:+.0f} ppm), "
+            f"host jitter {q.sample_jitter_ms:.2f} ms"
+        ),
+        f"  image latency {q.latency_ms:.1f} ms ({q.latency_source})",
+        (
+            f"  |residual| p50 {q.residual_p50_ms:.2f} ms, p90 {q.residual_p90_ms:.2f} ms, "
+            f"p99 {q.residual_p99_ms:.2f} ms, max {q.residual_max_ms:.2f} ms"
+        ),
+    ]
+
+
+def residuals_ms(matches: Sequence[SyncMatch]) -> np.ndarray:
+    """Signed residuals of matched frames in ms (for the histogram)."""
+    return np.asarray(
+        [m.residual_ns / MS for m in matches if m.matched and m.residual_ns is not None],
+        dtype=np.float64,
+    )
