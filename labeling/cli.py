@@ -1,8 +1,83 @@
-"""Adapter. ``dronet-collect`` sub-commands of the dataset stage (``build``, ``export``,
-``browse``)."""
+"""Adapter. ``dronet-collect`` sub-commands of the dataset stage (``build``, ``export``)."""
 
 from __future__ import annotations
 
+from pathlib import Path
+from typing import Annotated
+
 import typer
 
+from labeling.build import build_dataset
+from labeling.config import BuildConfig, parse_config
+from labeling.errors import DatasetError
+from labeling.pulp_dronet import ExportFormat, export_pulp_dronet
+from labeling.summary import print_build_summary
+
 app = typer.Typer()
+
+
+def load_config(path: Path | None, seed: int | None) -> BuildConfig:
+    """The config file (or the defaults), with ``--seed`` applied over it."""
+    config = BuildConfig()
+    if path is not None:
+        try:
+            text = path.read_text()
+        except OSError as err:
+            raise DatasetError(f"cannot read config {str(path)!r}: {err.strerror}") from err
+        config = parse_config(text, source=str(path))
+    if seed is not None:
+        from dataclasses import replace
+
+        config = replace(config, seed=seed)
+    return config
+
+
+@app.command()
+def build(
+    sessions: Annotated[
+        Path, typer.Argument(help="Directory of recordings (<acquisition>.mcap), or one file.")
+    ],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Dataset directory to create.")],
+    config: Annotated[
+        Path | None,
+        typer.Option(help="TOML build config (see labeling/build.example.toml)."),
+    ] = None,
+    seed: Annotated[int | None, typer.Option(help="Override the config's seed.")] = None,
+    workers: Annotated[int, typer.Option(min=1, help="Worker processes.")] = 2,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing --out.")] = False,
+    card_template: Annotated[
+        Path | None, typer.Option(help="Data card template (default: data_card.md).")
+    ] = None,
+    progress: Annotated[bool, typer.Option(help="Show progress bars.")] = True,
+) -> None:
+    """Label, balance, augment and split recorded acquisitions; write Parquet, manifest.json and
+    a data card. The dataset appears atomically: on any error nothing is left at --out."""
+    outcome = build_dataset(
+        sessions,
+        out,
+        load_config(config, seed),
+        workers=workers,
+        overwrite=overwrite,
+        show_progress=progress,
+        card_template=card_template,
+    )
+    print_build_summary(outcome)
+
+
+@app.command()
+def export(
+    dataset: Annotated[Path, typer.Argument(help="A dataset made by `dronet-collect build`.")],
+    out: Annotated[Path, typer.Option("--out", "-o", help="Directory to create.")],
+    format: Annotated[
+        ExportFormat, typer.Option("--format", help="Target layout.")
+    ] = ExportFormat.PULP_DRONET,
+    overwrite: Annotated[bool, typer.Option(help="Replace an existing --out.")] = False,
+) -> None:
+    """Export a built dataset to another layout (PULP-Dronet v3 folders, loaded unchanged by its
+    training code)."""
+    result = export_pulp_dronet(dataset, out, overwrite=overwrite)
+    typer.echo(
+        f"wrote {result.n_images} images in {result.n_acquisitions} acquisition folders to "
+        f"{out} (PULP-Dronet v3 layout); train with: python training.py --data_path {out} "
+        f"--data_path_testing {out}"
+    )

@@ -74,6 +74,7 @@ class Acquisition:
     metadata: Mapping[str, Mapping[str, str]]  # record name -> str map
     frames: pd.DataFrame  # FRAME_COLUMNS, sorted by frame_seq
     overrides: Overrides | None  # the <id>.overrides.json sidecar, when present
+    states: pd.DataFrame | None = None  # load_state_log's table, when asked for
 
     @property
     def emulated(self) -> bool:
@@ -149,8 +150,18 @@ def _metadata(reader: McapReader, path: Path) -> dict[str, dict[str, str]]:
         raise DatasetError(f"cannot read the metadata of {str(path)!r}: {err}") from err
 
 
-def load_acquisition(path: Path) -> Acquisition:
-    """Read one recording's metadata and frame table (``/camera/frame`` ⋈ ``/sync/match``)."""
+def _block_topics(summary: Summary) -> list[str]:
+    return [
+        c.topic
+        for c in summary.channels.values()
+        if c.topic.startswith(topics.STM32_PREFIX) and c.topic != topics.STM32_POSE
+    ]
+
+
+def load_acquisition(path: Path, *, with_states: bool = False) -> Acquisition:
+    """Read one recording's metadata and frame table (``/camera/frame`` ⋈ ``/sync/match``);
+    with ``with_states`` also its log blocks (:func:`load_state_log`) in the same pass."""
+    blocks: dict[str, list[dict[str, Any]]] = {}
     with path.open("rb") as stream:
         reader, summary = _open_reader(stream, path)
         check_channels(summary, path)
@@ -159,12 +170,16 @@ def load_acquisition(path: Path) -> Acquisition:
         matches: dict[int, dict[str, Any]] = {}
         try:
             wanted = [topics.CAMERA_FRAME, topics.SYNC_MATCH]
+            if with_states:
+                wanted += _block_topics(summary)
             for _, channel, message in reader.iter_messages(topics=wanted):
                 doc = json.loads(message.data)
                 if channel.topic == topics.CAMERA_FRAME:
                     camera[int(doc["seq"])] = doc
-                else:
+                elif channel.topic == topics.SYNC_MATCH:
                     matches[int(doc["frame_seq"])] = doc
+                else:
+                    blocks.setdefault(channel.topic, []).append(_state_row(doc))
         except (McapError, struct.error, ValueError, EOFError, KeyError, TypeError) as err:
             raise DatasetError(
                 f"recording {str(path)!r} is damaged ({type(err).__name__}: {err}); salvage it "
@@ -181,6 +196,7 @@ def load_acquisition(path: Path) -> Acquisition:
         metadata=metadata,
         frames=_frame_table(camera, matches),
         overrides=load_overrides(path),
+        states=_state_table(blocks) if with_states else None,
     )
 
 
@@ -313,3 +329,46 @@ class JpegReader:
         tb: TracebackType | None,
     ) -> None:
         self.close()
+
+
+def load_state_log(path: Path) -> pd.DataFrame:
+    """The STM32 log blocks as one table: the ``range`` block's rows (the label inputs, 100 Hz)
+    with each other block's nearest sample (by host receive time) merged in.
+
+    Columns: ``tick``, ``epoch``, ``host_receive_ns`` and the variables by full name
+    (``range.front``, ``ctrltarget.yaw``, ``stateEstimate.x``...). Empty when there is no block.
+    """
+    blocks: dict[str, list[dict[str, Any]]] = {}
+    with path.open("rb") as stream:
+        reader, summary = _open_reader(stream, path)
+        try:
+            for _, channel, message in reader.iter_messages(topics=_block_topics(summary)):
+                blocks.setdefault(channel.topic, []).append(_state_row(json.loads(message.data)))
+        except (McapError, struct.error, ValueError, EOFError, KeyError, TypeError) as err:
+            raise DatasetError(
+                f"recording {str(path)!r} is damaged ({type(err).__name__}: {err}); salvage it "
+                f"with `dronet-collect recover {path}`"
+            ) from err
+    return _state_table(blocks)
+
+
+def _state_row(doc: dict[str, Any]) -> dict[str, Any]:
+    row = {k: int(doc[k]) for k in ("tick", "epoch", "host_receive_ns")}
+    for group, values in doc.items():
+        if isinstance(values, dict):
+            row |= {f"{group}.{name}": v for name, v in values.items()}
+    return row
+
+
+def _state_table(blocks: dict[str, list[dict[str, Any]]]) -> pd.DataFrame:
+    if not blocks:
+        return pd.DataFrame(columns=["tick", "epoch", "host_receive_ns"])
+    base_topic = topics.log_block_topic("range")
+    if base_topic not in blocks:
+        base_topic = sorted(blocks)[0]
+    table = pd.DataFrame(blocks[base_topic]).sort_values("host_receive_ns", kind="stable")
+    for topic in sorted(set(blocks) - {base_topic}):
+        other = pd.DataFrame(blocks[topic]).sort_values("host_receive_ns", kind="stable")
+        other = other.drop(columns=["tick", "epoch"])
+        table = pd.merge_asof(table, other, on="host_receive_ns", direction="nearest")
+    return table.reset_index(drop=True)

@@ -1,0 +1,337 @@
+"""Adapter. The manifest (inputs with sha256, config, seed, counts, content hash) and the data
+card (the top-level ``data_card.md`` template filled with string.Template) of a built dataset,
+with the yaw-rate histogram PNG (like the paper's Fig. 4).
+
+``content_sha256`` hashes every data file (``data/**``, ``states/**``: relative path and sha256,
+sorted), so two builds from the same inputs, config and seed have the same value; the manifest's
+``built_at`` and the card's date are outside it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import string
+from datetime import UTC, datetime
+from importlib import metadata as importlib_metadata
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+import pandas as pd
+
+from labeling.build import sha256_file
+from labeling.config import SplitMethod
+from labeling.dataset_schema import (
+    DATA_CARD_FILE,
+    DATA_DIR,
+    HISTOGRAM_FILE,
+    MANIFEST_FILE,
+    SCHEMA_VERSION,
+    STATES_DIR,
+)
+from labeling.errors import DatasetError
+from labeling.labels import BIN_NAMES
+from labeling.split import SPLITS
+from labeling.stats import Baselines, baselines, split_bin_counts, yaw_histogram
+
+if TYPE_CHECKING:
+    from labeling.build import BuildOutcome
+
+DEFAULT_TEMPLATE = Path(__file__).resolve().parents[1] / "data_card.md"
+FRACTION_TOLERANCE = 0.03  # a split more than 3 points off its target is a known limitation
+
+
+def tool_version() -> str:
+    try:
+        return importlib_metadata.version("dronet-collect")
+    except importlib_metadata.PackageNotFoundError:  # pragma: no cover - running from a tree
+        return "0+unknown"
+
+
+def content_files(root: Path) -> dict[str, str]:
+    """Relative path -> sha256 of every data file, sorted by path."""
+    files = sorted(
+        p for d in (DATA_DIR, STATES_DIR) if (root / d).is_dir() for p in (root / d).rglob("*")
+    )
+    return {p.relative_to(root).as_posix(): sha256_file(p) for p in files if p.is_file()}
+
+
+def content_hash(files: dict[str, str]) -> str:
+    digest = hashlib.sha256()
+    for rel, sha in sorted(files.items()):
+        digest.update(f"{rel}\0{sha}\n".encode())
+    return digest.hexdigest()
+
+
+def _markdown(table: pd.DataFrame, index_name: str) -> str:
+    header = [index_name, *map(str, table.columns)]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for index, row in table.iterrows():
+        lines.append("| " + " | ".join([str(index), *map(str, row.tolist())]) + " |")
+    return "\n".join(lines)
+
+
+def _split_method_text(outcome: BuildOutcome) -> str:
+    split = outcome.config.split
+    fractions = f"{split.train:.0%}/{split.valid:.0%}/{split.test:.0%}"
+    if split.method is SplitMethod.ACQUISITION:
+        return (
+            f"by whole acquisition, stratified on the 6 label bins, target {fractions} of frames "
+            "(no flight appears in two splits)"
+        )
+    return (
+        f"temporal within each acquisition and label bin (the paper's rule), {fractions}, guard "
+        f"gap {split.guard_s:g} s ({outcome.plan.n_guard_dropped} frames dropped)"
+    )
+
+
+def _split_table(
+    rows: pd.DataFrame, acq_split: dict[str, list[str]]
+) -> tuple[str, dict[str, float]]:
+    originals = rows.loc[~rows["augmented"]]
+    n_orig = max(len(originals), 1)
+    table = []
+    shares: dict[str, float] = {}
+    for split in SPLITS:
+        part = rows.loc[rows["split"] == split]
+        n_o = int((~part["augmented"]).sum())
+        shares[split] = n_o / n_orig
+        n_acq = sum(1 for splits in acq_split.values() if split in splits)
+        table.append([n_acq, n_o, int(part["augmented"].sum()), len(part), f"{shares[split]:.1%}"])
+    frame = pd.DataFrame(
+        table,
+        index=list(SPLITS),
+        columns=["acquisitions", "originals", "augmented", "rows", "share of originals"],
+    )
+    return _markdown(frame, "split"), shares
+
+
+def _baseline_table(result: Baselines) -> str:
+    lines = [
+        "| predictor | metric | value |",
+        "|---|---|---|",
+        f"| always yaw-rate 0 (go straight) | RMSE | {result.rmse_always_zero_yaw:.4f} |",
+        f"| always collision 0 | accuracy | {result.accuracy_always_no_collision:.4f} |",
+        f"| always collision 1 | accuracy | {result.accuracy_always_collision:.4f} |",
+        f"| (test frames) | count | {result.n_frames} |",
+    ]
+    return "\n".join(lines)
+
+
+def _acquisition_table(outcome: BuildOutcome, acq_split: dict[str, list[str]]) -> str:
+    lines = [
+        (
+            "| acquisition | split | frames kept | scenario | path | obstacles | behaviour | "
+            "light | height (m) | place | date | source |"
+        ),
+        "|" + "---|" * 12,
+    ]
+    rows = outcome.rows
+    for acq in outcome.acquisitions:
+        c = acq.characteristics
+        kept = int(((rows["acquisition_id"] == acq.acquisition_id) & ~rows["augmented"]).sum())
+        lines.append(
+            f"| {acq.acquisition_id} | {','.join(acq_split.get(acq.acquisition_id, [])) or '-'} | "
+            f"{kept} | {c.scenario} | {c.path} | {c.obstacles} | {c.behaviour} | {c.light} | "
+            f"{c.height_m:g} | {c.place_id or '-'} | {c.date or '-'} | "
+            f"{'emulator' if acq.emulated else 'drone'} |"
+        )
+    return "\n".join(lines)
+
+
+def _limitations(outcome: BuildOutcome, shares: dict[str, float]) -> str:
+    items = []
+    n_emulated = sum(a.emulated for a in outcome.acquisitions)
+    if n_emulated:
+        items.append(
+            f"{n_emulated} of {len(outcome.acquisitions)} acquisitions are **emulated** "
+            "(firmware_stubs' rendered world, not real Himax images); do not report results "
+            "trained or tested on them as real-world performance."
+        )
+    for split, target in zip(SPLITS, outcome.config.fractions, strict=True):
+        if abs(shares[split] - target) > FRACTION_TOLERANCE:
+            items.append(
+                f"The {split} split holds {shares[split]:.1%} of the frames (target "
+                f"{target:.0%}): with few acquisitions a whole-acquisition split cannot hit the "
+                "fractions; record more acquisitions."
+            )
+    reports = [a.report for a in outcome.acquisitions]
+    unmatched = sum(r.n_unmatched for r in reports)
+    bad = sum(r.n_bad_status for r in reports)
+    invalid = sum(r.n_invalid_range for r in reports)
+    if unmatched or bad:
+        items.append(
+            f"{unmatched} unmatched and {bad} undecodable frames were dropped before labelling."
+        )
+    items.append(
+        f"{invalid} kept frames have an invalid range reading (status not in "
+        f"{list(outcome.config.collision.valid_statuses)}); they are labelled collision 0 and "
+        "flagged `range_valid = false`."
+    )
+    if outcome.config.split.method is SplitMethod.TEMPORAL:
+        items.append(
+            "The temporal split keeps frames of the same flight in train and test: it measures "
+            "within-flight generalisation and leaks near-duplicate frames across splits."
+        )
+    items.append(
+        "Collision is the ToF rule (one beam along the heading): obstacles beside the beam or "
+        "below/above it are not labelled. Yaw-rate is the pilot's command, not the drone's rate."
+    )
+    return "\n".join(f"- {item}" for item in items)
+
+
+def _plot_histogram(rows: pd.DataFrame, test: Baselines, path: Path) -> None:
+    originals = rows.loc[~rows["augmented"]]
+    fig, ax = plt.subplots(figsize=(6.4, 3.6), dpi=100)
+    for split, colour in zip(SPLITS, ("#9ab", "#da7", "#c44"), strict=True):
+        counts, edges = yaw_histogram(
+            originals.loc[originals["split"] == split, "yaw_rate"].to_numpy(dtype=np.float64)
+        )
+        centres = (edges[:-1] + edges[1:]) / 2
+        ax.step(centres, counts, where="mid", label=split, color=colour, linewidth=1.8)
+    ax.set_xlabel("yaw-rate label (normalised, left > 0)")
+    ax.set_ylabel("frames")
+    ax.set_xlim(-1.05, 1.05)
+    ax.legend(loc="upper left")
+    ax.text(
+        0.98,
+        0.95,
+        f"test, trivial predictors\nyaw 0: RMSE {test.rmse_always_zero_yaw:.3f}\n"
+        f"coll. 0: acc {test.accuracy_always_no_collision:.3f}\n"
+        f"coll. 1: acc {test.accuracy_always_collision:.3f}",
+        transform=ax.transAxes,
+        ha="right",
+        va="top",
+        fontsize=8,
+        bbox={"boxstyle": "round", "facecolor": "white", "alpha": 0.8},
+    )
+    fig.tight_layout()
+    fig.savefig(path, metadata={"Software": None})
+    plt.close(fig)
+
+
+def write_card_and_manifest(
+    outcome: BuildOutcome, root: Path, *, card_template: Path | None = None
+) -> dict[str, Any]:
+    """Write manifest.json, data_card.md and the histogram into ``root``; return the manifest."""
+    template_path = card_template or DEFAULT_TEMPLATE
+    try:
+        template = string.Template(template_path.read_text())
+    except OSError as err:
+        raise DatasetError(
+            f"cannot read the data card template {str(template_path)!r} ({err.strerror}); "
+            "pass --card-template FILE"
+        ) from err
+    rows = outcome.rows
+    acq_split: dict[str, list[str]] = {
+        str(acq): sorted(set(group["split"]), key=SPLITS.index)
+        for acq, group in rows.groupby("acquisition_id", sort=True)
+    }
+    originals = rows.loc[~rows["augmented"]]
+    test = originals.loc[originals["split"] == "test"]
+    test_baselines = baselines(
+        test["yaw_rate"].to_numpy(dtype=np.float64), test["collision"].to_numpy(dtype=np.int8)
+    )
+    counts = split_bin_counts(rows)
+    split_table, shares = _split_table(rows, acq_split)
+    _plot_histogram(rows, test_baselines, root / HISTOGRAM_FILE)
+    balance = outcome.plan.balance
+    files = content_files(root)
+    config = outcome.config
+    manifest: dict[str, Any] = {
+        "format": "dronet-collect dataset",
+        "schema_version": SCHEMA_VERSION,
+        "tool_version": tool_version(),
+        "built_at": datetime.now(UTC).isoformat(timespec="seconds"),
+        "seed": config.seed,
+        "config": config.to_dict(),
+        "inputs": [
+            {
+                "acquisition_id": a.acquisition_id,
+                "path": str(a.path.resolve()),
+                "sha256": a.sha256,
+                "size_bytes": a.size_bytes,
+                "emulated": a.emulated,
+                "characteristics": a.characteristics.to_metadata(),
+                "frames_recorded": a.report.n_frames,
+                "unmatched": a.report.n_unmatched,
+                "bad_status": a.report.n_bad_status,
+                "invalid_range": a.report.n_invalid_range,
+                "deleted_by_overrides": a.report.n_deleted,
+                "collision_overridden": a.report.n_forced,
+                "splits": acq_split.get(a.acquisition_id, []),
+            }
+            for a in outcome.acquisitions
+        ],
+        "balance": {
+            "target": balance.target,
+            "frames_before": balance.n_before,
+            "zero_yaw_before": balance.n_zero_before,
+            "zero_yaw_removed": balance.n_removed,
+            "zero_yaw_share_after": round(balance.zero_share_after, 6),
+        },
+        "split": {
+            "method": str(config.split.method),
+            "fractions_target": list(config.fractions),
+            "fractions_achieved": {s: round(v, 6) for s, v in shares.items()},
+            "guard_dropped": outcome.plan.n_guard_dropped,
+        },
+        "counts": {
+            split: {str(k): int(v) for k, v in counts.loc[split].to_dict().items()}
+            for split in SPLITS
+        },
+        "baselines_test": {
+            "rmse_always_zero_yaw": test_baselines.rmse_always_zero_yaw,
+            "accuracy_always_no_collision": test_baselines.accuracy_always_no_collision,
+            "accuracy_always_collision": test_baselines.accuracy_always_collision,
+        },
+        "files": files,
+        "content_sha256": content_hash(files),
+    }
+    (root / MANIFEST_FILE).write_text(json.dumps(manifest, indent=1, allow_nan=True) + "\n")
+    label_table = _markdown(counts[[*BIN_NAMES, "total"]], "split")
+    n_emulated = sum(a.emulated for a in outcome.acquisitions)
+    source_note = (
+        f"Source: {n_emulated} emulated and {len(outcome.acquisitions) - n_emulated} real "
+        "acquisitions (the `emulator` metadata record of each recording says which)."
+    )
+    values = {
+        "dataset_name": outcome.out.name,
+        "tool_version": tool_version(),
+        "build_date": manifest["built_at"][:10],
+        "n_acquisitions": len(outcome.acquisitions),
+        "n_frames_total": len(originals),
+        "collision_threshold_mm": config.collision.threshold_mm,
+        "yaw_source": str(config.yaw.source),
+        "yaw_full_scale_dps": f"{config.yaw.full_scale_dps:g}",
+        "source_note": source_note,
+        "split_method": _split_method_text(outcome),
+        "seed": config.seed,
+        "split_table": split_table,
+        "label_table": label_table,
+        "yaw_histogram_png": HISTOGRAM_FILE,
+        "balance_removed": f"{balance.n_removed} (of {balance.n_zero_before})",
+        "balance_target": (
+            f"rule: {balance.target}; zero-yaw share {balance.zero_share_before:.1%} before, "
+            f"{balance.zero_share_after:.1%} after"
+        ),
+        "baseline_table": _baseline_table(test_baselines),
+        "acquisition_table": _acquisition_table(outcome, acq_split),
+        "limitations": _limitations(outcome, shares),
+    }
+    try:
+        card = template.substitute(values)
+    except (KeyError, ValueError) as err:
+        raise DatasetError(
+            f"data card template {str(template_path)!r} has an unknown placeholder {err}; "
+            f"known: {sorted(values)!r}"
+        ) from err
+    if card.startswith("<!--"):  # the template's note to editors is not part of the card
+        card = card[card.index("-->") + 3 :].lstrip()
+    (root / DATA_CARD_FILE).write_text(card)
+    return manifest

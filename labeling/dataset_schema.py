@@ -1,0 +1,73 @@
+"""Adapter. The Arrow schema of an exported dataset and its on-disk layout.
+
+A built dataset directory::
+
+    DATASET/
+      data/split=train/<acquisition_id>.parquet   # one row per frame (FRAME_SCHEMA), hive-
+      data/split=valid/...                        # partitioned: readers add the `split` column
+      data/split=test/...
+      states/<acquisition_id>.arrow               # the raw 100 Hz label/state log (Arrow IPC,
+                                                  # not Parquet: `*.parquet` globs see frames only)
+      manifest.json  data_card.md  yaw_rate_histogram.png
+
+Read it with ``pd.read_parquet(DATASET / "data")``, ``pl.scan_parquet(DATASET / "data" / "**" /
+"*.parquet", hive_partitioning=True)`` or duckdb's ``read_parquet('DATASET/data/*/*.parquet',
+hive_partitioning = true)``. ``split`` lives in the directory name only (not in the files), so
+hive readers never see two ``split`` columns.
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+import pyarrow as pa
+
+SCHEMA_VERSION: Final = 1
+DATA_DIR: Final = "data"
+STATES_DIR: Final = "states"
+STATES_SUFFIX: Final = ".arrow"
+MANIFEST_FILE: Final = "manifest.json"
+DATA_CARD_FILE: Final = "data_card.md"
+HISTOGRAM_FILE: Final = "yaw_rate_histogram.png"
+PARTITION_KEY: Final = "split"
+
+FRAME_SCHEMA: Final = pa.schema(
+    [
+        pa.field("acquisition_id", pa.string(), nullable=False),  # the MCAP file stem
+        pa.field("frame_seq", pa.int64(), nullable=False),  # the source frame's seq
+        pa.field("copy_index", pa.int16(), nullable=False),  # 0 original, 1.. augmented copies
+        pa.field("tick", pa.int64(), nullable=False),  # GPIO tick of the frame trailer
+        pa.field("epoch", pa.int64(), nullable=False),
+        pa.field("t_exposure_ns", pa.int64(), nullable=False),  # device clock
+        pa.field("host_receive_ns", pa.int64(), nullable=False),  # ns since the Unix epoch
+        pa.field("image", pa.binary(), nullable=False),  # JPEG bytes, grayscale
+        pa.field("width", pa.int16(), nullable=False),
+        pa.field("height", pa.int16(), nullable=False),
+        pa.field("yaw_rate", pa.float64(), nullable=False),  # label, [-1, 1], left positive
+        pa.field("collision", pa.int8(), nullable=False),  # label, 0/1
+        pa.field("range_mm", pa.int32()),  # front ToF at exposure
+        pa.field("range_status", pa.int16()),  # VL53L1x status, 0 = valid
+        pa.field("range_valid", pa.bool_(), nullable=False),
+        pa.field("yaw_rate_dps", pa.float64(), nullable=False),  # the label's source, deg/s
+        pa.field("collision_overridden", pa.bool_(), nullable=False),  # set in the browser
+        pa.field("residual_ns", pa.int64()),  # sync: t_state - t_exposure
+        pa.field("x_m", pa.float64()),
+        pa.field("y_m", pa.float64()),
+        pa.field("z_m", pa.float64()),
+        pa.field("yaw_deg", pa.float64()),
+        pa.field("augmentation", pa.string()),  # null for an original; JSON of the params
+        pa.field("source_frame_seq", pa.int64()),  # the original's seq for an augmented row
+        pa.field("scenario", pa.string(), nullable=False),
+        pa.field("path", pa.string(), nullable=False),
+        pa.field("obstacles", pa.string(), nullable=False),
+        pa.field("behaviour", pa.string(), nullable=False),
+        pa.field("light", pa.string(), nullable=False),
+        pa.field("height_m", pa.float64(), nullable=False),
+        pa.field("place_id", pa.string(), nullable=False),
+        pa.field("date", pa.string(), nullable=False),
+    ],
+    metadata={"dronet_collect.schema_version": str(SCHEMA_VERSION)},
+)
+
+# Columns of states/<acquisition_id>.arrow besides the logged variables ("range.front", ...).
+STATE_KEY_COLUMNS: Final = ("tick", "epoch", "host_receive_ns")

@@ -1,0 +1,191 @@
+"""Pure. Train/valid/test assignment: by whole acquisition (default) or the paper's temporal rule.
+
+Split codes: 0 train, 1 valid, 2 test, -1 dropped (a guard-gap frame).
+
+- **By acquisition** (default): adjacent frames are near-duplicates, so no flight may appear in
+  two splits. Acquisitions are assigned greedily, largest first (ties in seeded random order), to
+  the split that minimises the frame-fraction error plus a stratification term (each split's
+  label-bin shares vs the whole dataset's), then improved by single moves and pairwise swaps
+  while the cost drops; no split with a positive fraction stays empty when there are enough
+  acquisitions. Like scikit-learn's StratifiedGroupKFold, for unequal fractions. The seed
+  breaks ties (acquisitions of similar size and content), so it matters most for small sets.
+- **Temporal** (pulp-dronet ``dataset_partitioning.py``): per acquisition and per label bin, in
+  time order, frame ``i`` of ``n`` goes to train when ``i < f_train (n-1)``, to test when
+  ``i > (f_train + f_valid)(n-1)``, else to valid. With ``guard_ns > 0``, a frame closer than
+  that to a frame of another split of the same acquisition is dropped (the paper has no guard;
+  bins interleave in time, so its train and test frames can be 100 ms apart).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+SPLITS = ("train", "valid", "test")
+DROPPED = -1
+STRATIFY_WEIGHT = 0.1  # label-bin shares matter less than the frame fractions
+SOFT_TOLERANCE = 0.02  # beyond 2 points off a fraction the size error dominates everything
+_MAX_PASSES = 4
+
+
+@dataclass(frozen=True, slots=True)
+class SplitFractions:
+    train: float = 0.7
+    valid: float = 0.1
+    test: float = 0.2
+
+    def as_array(self) -> NDArray[np.float64]:
+        return np.array([self.train, self.valid, self.test], dtype=np.float64)
+
+
+def _cost(
+    sizes: NDArray[np.float64],
+    bins: NDArray[np.float64],
+    targets: NDArray[np.float64],
+    bin_share: NDArray[np.float64],
+    fractions: NDArray[np.float64],
+    total: float,
+    require_all: bool,
+) -> float:
+    error = np.abs(sizes - targets) / total
+    size_term = float(np.sum(error**2) + 100.0 * np.sum(np.maximum(error - SOFT_TOLERANCE, 0) ** 2))
+    if require_all:  # an empty valid or test split is worse than skewed fractions
+        size_term += 1e3 * float(np.sum((sizes == 0) & (fractions > 0)))
+    shares = bins / np.maximum(sizes, 1.0)[:, None]
+    strat_term = float(np.sum(fractions[:, None] * (shares - bin_share[None, :]) ** 2))
+    return size_term + STRATIFY_WEIGHT * strat_term
+
+
+def assign_acquisitions(
+    bin_counts: NDArray[np.int64], fractions: SplitFractions, *, rng: np.random.Generator
+) -> NDArray[np.int64]:
+    """Split code per acquisition (row of ``bin_counts``: frames per label bin)."""
+    counts = np.asarray(bin_counts, dtype=np.float64)
+    n_acq = counts.shape[0]
+    if n_acq == 0:
+        return np.zeros(0, dtype=np.int64)
+    f = fractions.as_array()
+    total = float(counts.sum()) or 1.0
+    targets = f * total
+    bin_share = counts.sum(axis=0) / total
+    sizes_acq = counts.sum(axis=1)
+    order = rng.permutation(n_acq)
+    order = order[np.argsort(-sizes_acq[order], kind="stable")]
+    code = np.full(n_acq, DROPPED, dtype=np.int64)
+    sizes = np.zeros(3)
+    bins = np.zeros((3, counts.shape[1]))
+
+    require_all = n_acq >= int((f > 0).sum())
+
+    def cost() -> float:
+        return _cost(sizes, bins, targets, bin_share, f, total, require_all)
+
+    for a in order:
+        best, best_cost = 0, np.inf
+        for s in np.flatnonzero(f > 0):
+            sizes[s] += sizes_acq[a]
+            bins[s] += counts[a]
+            c = cost()
+            sizes[s] -= sizes_acq[a]
+            bins[s] -= counts[a]
+            if c < best_cost - 1e-15:
+                best, best_cost = int(s), c
+        code[a] = best
+        sizes[best] += sizes_acq[a]
+        bins[best] += counts[a]
+    for _ in range(_MAX_PASSES):
+        if not _improve(code, counts, sizes_acq, sizes, bins, f, cost):
+            break
+    return code
+
+
+def _improve(
+    code: NDArray[np.int64],
+    counts: NDArray[np.float64],
+    sizes_acq: NDArray[np.float64],
+    sizes: NDArray[np.float64],
+    bins: NDArray[np.float64],
+    f: NDArray[np.float64],
+    cost: object,
+) -> bool:
+    """One pass of single moves then pairwise swaps; True when anything improved."""
+    assert callable(cost)
+    improved = False
+    n_acq = len(code)
+
+    def move(a: int, to: int) -> None:
+        sizes[code[a]] -= sizes_acq[a]
+        bins[code[a]] -= counts[a]
+        code[a] = to
+        sizes[to] += sizes_acq[a]
+        bins[to] += counts[a]
+
+    for a in range(n_acq):
+        current = cost()
+        origin = int(code[a])
+        for s in np.flatnonzero(f > 0):
+            if s == code[a]:
+                continue
+            move(a, int(s))
+            if cost() < current - 1e-12:
+                improved, current, origin = True, cost(), int(s)
+            move(a, origin)
+    for a in range(n_acq):
+        for b in range(a + 1, n_acq):
+            if code[a] == code[b]:
+                continue
+            current = cost()
+            sa, sb = int(code[a]), int(code[b])
+            move(a, sb)
+            move(b, sa)
+            if cost() < current - 1e-12:
+                improved = True
+            else:
+                move(a, sa)
+                move(b, sb)
+    return improved
+
+
+def assign_temporal(
+    t_ns: NDArray[np.int64],
+    label_bin: NDArray[np.int64],
+    fractions: SplitFractions,
+    *,
+    guard_ns: int = 0,
+) -> NDArray[np.int64]:
+    """Split code per frame of ONE acquisition by the paper's per-bin temporal rule."""
+    code = np.full(len(t_ns), DROPPED, dtype=np.int64)
+    f_train = fractions.train
+    for b in np.unique(label_bin):
+        idx = np.flatnonzero(label_bin == b)
+        idx = idx[np.argsort(t_ns[idx], kind="stable")]
+        n = len(idx)
+        i = np.arange(n, dtype=np.float64)
+        codes = np.ones(n, dtype=np.int64)
+        codes[i < f_train * (n - 1)] = 0
+        # 1 - f_test, not f_train + f_valid: 0.7 + 0.1 = 0.7999999999999999 in floats, and
+        # the paper's boundary is the literal 0.8 (frame 4 of 6 must be valid, not test).
+        codes[i > (1.0 - fractions.test) * (n - 1)] = 2
+        code[idx] = codes
+    if guard_ns > 0:
+        code = _apply_guard(np.asarray(t_ns, dtype=np.int64), code, guard_ns)
+    return code
+
+
+def _apply_guard(
+    t_ns: NDArray[np.int64], code: NDArray[np.int64], guard_ns: int
+) -> NDArray[np.int64]:
+    """Drop frames within guard_ns of a frame of another split (decided on the original codes)."""
+    out = code.copy()
+    for s in range(3):
+        mine = np.flatnonzero(code == s)
+        others = np.sort(t_ns[(code != s) & (code != DROPPED)])
+        if len(mine) == 0 or len(others) == 0:
+            continue
+        pos = np.searchsorted(others, t_ns[mine])
+        left = np.abs(t_ns[mine] - others[np.clip(pos - 1, 0, len(others) - 1)])
+        right = np.abs(others[np.clip(pos, 0, len(others) - 1)] - t_ns[mine])
+        out[mine[np.minimum(left, right) < guard_ns]] = DROPPED
+    return out

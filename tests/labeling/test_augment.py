@@ -1,0 +1,79 @@
+"""Augmentation: flip negates yaw-rate, crops are 200x200, parameters are recorded."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from labeling.augment import (
+    AugmentParams,
+    augment_image,
+    augment_yaw_rate,
+    centre_crop,
+    draw_params,
+)
+from labeling.config import AugmentConfig
+from labeling.jpeg import decode_gray, encode_jpeg, jpeg_dimensions
+
+FRAME = (np.arange(244 * 324).reshape(244, 324) % 251).astype(np.uint8)
+
+
+@settings(max_examples=300, deadline=None)
+@given(yaw=st.floats(-1.0, 1.0), seed=st.integers(0, 2**32 - 1))
+def test_flip_negates_yaw_rate(yaw: float, seed: int) -> None:
+    params = draw_params(AugmentConfig(), 324, 244, rng=np.random.default_rng(seed))
+    out = augment_yaw_rate(yaw, params)
+    assert out == (-yaw if params.flip else yaw)
+    flipped = AugmentParams(0, 0, 200, True, 1.0, 0.0, 0.0)
+    assert augment_yaw_rate(augment_yaw_rate(yaw, flipped), flipped) == yaw
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_every_copy_is_a_200x200_crop(seed: int) -> None:
+    params = draw_params(AugmentConfig(), 324, 244, rng=np.random.default_rng(seed))
+    out = augment_image(FRAME, params)
+    assert out.shape == (200, 200) and out.dtype == np.uint8
+    assert 0 <= params.crop_x <= 124 and 0 <= params.crop_y <= 44
+
+
+def test_flip_mirrors_the_crop_and_plain_params_are_identity() -> None:
+    plain = AugmentParams(30, 10, 200, False, 1.0, 0.0, 0.0)
+    crop = FRAME[10:210, 30:230]
+    assert np.array_equal(augment_image(FRAME, plain), crop)
+    mirrored = AugmentParams(30, 10, 200, True, 1.0, 0.0, 0.0)
+    assert np.array_equal(augment_image(FRAME, mirrored), crop[:, ::-1])
+
+
+def test_brightness_vignetting_blur_change_the_image_as_named() -> None:
+    flat = np.full((244, 324), 100, dtype=np.uint8)
+    brighter = augment_image(flat, AugmentParams(0, 0, 200, False, 1.2, 0.0, 0.0))
+    assert np.all(brighter == 120)
+    vignetted = augment_image(flat, AugmentParams(0, 0, 200, False, 1.0, 0.5, 0.0))
+    assert vignetted[100, 100] == 100 and vignetted[0, 0] == 50
+    blurred = augment_image(FRAME, AugmentParams(0, 0, 200, False, 1.0, 0.0, 1.5))
+    assert (
+        np.abs(np.diff(blurred.astype(int), axis=1)).mean()
+        < np.abs(np.diff(FRAME[:200, :200].astype(int), axis=1)).mean()
+    )
+
+
+def test_params_json_is_canonical_and_complete() -> None:
+    params = draw_params(AugmentConfig(), 324, 244, rng=np.random.default_rng(0))
+    doc = json.loads(params.to_json())
+    assert AugmentParams(**doc) == params
+    assert list(doc) == sorted(doc)
+
+
+def test_centre_crop_matches_torchvision_offsets() -> None:
+    assert np.array_equal(centre_crop(FRAME), FRAME[22:222, 62:262])
+
+
+def test_jpeg_dimensions_read_from_the_header() -> None:
+    jpeg = encode_jpeg(FRAME, 90)
+    assert jpeg_dimensions(jpeg) == (324, 244)
+    assert decode_gray(jpeg).shape == (244, 324)
+    assert jpeg_dimensions(encode_jpeg(FRAME[:200, :200], 90)) == (200, 200)
