@@ -12,17 +12,16 @@ from labeling.config import BalanceConfig
 
 @settings(max_examples=200, deadline=None)
 @given(
-    n_total=st.integers(50, 5000),
-    zero_share=st.floats(0.0, 0.95),
+    n_nonzero=st.integers(50, 3000),  # >= 50 frames remain, so a share has 2-point resolution
+    n_zero=st.integers(0, 6000),
     target=st.floats(0.0, 0.9),
     seed=st.integers(0, 2**32 - 1),
 )
 def test_zero_share_after_matches_the_target(
-    n_total: int, zero_share: float, target: float, seed: int
+    n_nonzero: int, n_zero: int, target: float, seed: int
 ) -> None:
     rng = np.random.default_rng(seed)
-    yaw = rng.uniform(-1, 1, n_total)
-    yaw[rng.random(n_total) < zero_share] = 0.0
+    yaw = rng.permutation(np.r_[rng.uniform(0.01, 1, n_nonzero), np.zeros(n_zero)])
     keep, report = balance_zero_yaw(
         yaw, BalanceConfig(target_zero_share=target), rng=np.random.default_rng(seed)
     )
