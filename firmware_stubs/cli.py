@@ -2,6 +2,94 @@
 
 from __future__ import annotations
 
+import signal
+import sys
+from pathlib import Path
+from typing import Annotated
+
 import typer
 
+from firmware_stubs.emulator import Emulator, EmulatorConfig
+from firmware_stubs.faults import describe_faults, parse_faults
+from firmware_stubs.scenarios import DEFAULT_SCENARIO, SCENARIOS
+from schemas.wire import DEFAULT_CAMERA_PORT, DEFAULT_RADIO_PORT, NOMINAL_FPS
+
 app = typer.Typer()
+
+
+def _print_ready(line: str) -> None:
+    sys.stdout.write(line + "\n")
+    sys.stdout.flush()
+
+
+@app.command()
+def emulate(
+    scenario: Annotated[
+        str, typer.Option(help="Floor plan and flight; see --list-scenarios.")
+    ] = DEFAULT_SCENARIO,
+    seed: Annotated[int, typer.Option(help="Same (scenario, seed) = byte-identical frames.")] = 0,
+    time_scale: Annotated[
+        float, typer.Option(help="Run the simulated world K times faster than the wall clock.")
+    ] = 1.0,
+    fps: Annotated[float, typer.Option(help="Camera frames per second (simulated).")] = (
+        NOMINAL_FPS
+    ),
+    radio_port: Annotated[
+        int, typer.Option(help="UDP port of the STM32 on 127.0.0.1 (0 = any free port).")
+    ] = DEFAULT_RADIO_PORT,
+    camera_port: Annotated[
+        int, typer.Option(help="TCP port of the AI-deck stream on 127.0.0.1 (0 = any free).")
+    ] = DEFAULT_CAMERA_PORT,
+    duration: Annotated[
+        float | None, typer.Option(help="Stop after this many simulated seconds.")
+    ] = None,
+    truth: Annotated[
+        Path | None,
+        typer.Option(file_okay=False, help="Write frames.parquet and samples.parquet here."),
+    ] = None,
+    fault: Annotated[
+        list[str] | None, typer.Option(help="NAME=VALUE, repeatable; see --list-faults.")
+    ] = None,
+    list_scenarios: Annotated[
+        bool, typer.Option("--list-scenarios", help="Print the scenarios and exit.")
+    ] = False,
+    list_faults: Annotated[
+        bool, typer.Option("--list-faults", help="Print the fault switches and exit.")
+    ] = False,
+) -> None:
+    """Emulate a Crazyflie 2.1 + AI-deck: the STM32 over CRTP/UDP for cflib, the GAP8 JPEG
+    stream over TCP, one simulated world.
+
+    Prints `emulator ready radio=udp://127.0.0.1:P camera=tcp://127.0.0.1:P` once both listen.
+    """
+    if list_scenarios:
+        for spec in SCENARIOS.values():
+            ch = spec.characteristics
+            typer.echo(
+                f"{spec.name:22s} {ch.scenario}/{ch.path}/{ch.obstacles}/{ch.behaviour}/"
+                f"{ch.light}/{ch.height_m} m  {spec.summary}"
+            )
+        return
+    if list_faults:
+        for name, default, text in describe_faults():
+            typer.echo(f"{name:18s} default {default:8s} {text}")
+        return
+    config = EmulatorConfig(
+        scenario=scenario,
+        seed=seed,
+        time_scale=time_scale,
+        fps=fps,
+        radio_port=radio_port,
+        camera_port=camera_port,
+        duration_s=duration,
+        truth_dir=truth,
+        faults=parse_faults(fault or []),
+    )
+    emulator = Emulator(config)
+
+    def _stop(signum: int, frame: object) -> None:
+        emulator.request_stop()
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    emulator.serve(on_ready=_print_ready)

@@ -1,0 +1,338 @@
+"""Adapter. The emulator process: the STM32 on UDP, the GAP8/NINA on TCP, one event loop.
+
+One thread, one ``selectors`` loop, no locks: it serves UDP requests as they come (one reply
+per request, crtp-udp.md §6.1), sends LOGDATA packets and NINA writes when their simulated time
+comes, and sleeps until the next event. Simulated time runs ``time_scale`` times faster than
+``time.monotonic_ns``; ``t_ns`` (simulated ns since the GPIO reset pulse) is what every pure
+module speaks.
+
+Accounting for the ground truth: a log packet counts when it was sent to the session peer (and
+not lost to the ``radio_loss`` fault); a frame counts when all its writes went to one connected
+TCP client (``has_header`` tells whether the 306-B header preceded it on that connection).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import selectors
+import socket
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from firmware_stubs.crtp import LogPacket, Stm32, Stm32Config
+from firmware_stubs.drone import Drone
+from firmware_stubs.errors import EmulatorError
+from firmware_stubs.faults import Faults
+from firmware_stubs.gap8 import FrameTruth, Gap8, Gap8Config, Write
+from firmware_stubs.truth import write_truth
+
+LOOPBACK = "127.0.0.1"
+MAX_SLEEP_S = 0.02
+MAX_CLIENT_BACKLOG_BYTES = 8 << 20  # a client this far behind is considered gone
+
+
+@dataclass(frozen=True, slots=True)
+class EmulatorConfig:
+    """Everything ``dronet-collect emulate`` takes."""
+
+    scenario: str
+    seed: int = 0
+    time_scale: float = 1.0
+    fps: float = 10.0
+    radio_port: int = 19850
+    camera_port: int = 5000
+    duration_s: float | None = None  # simulated seconds since process start
+    truth_dir: Path | None = None
+    faults: Faults = field(default_factory=Faults)
+
+
+@dataclass(slots=True)
+class _Client:
+    sock: socket.socket
+    backlog: bytearray = field(default_factory=bytearray)
+    seen_header: bool = False
+    receiving_seq: int | None = None
+    frame_has_header: bool = False
+
+
+@dataclass(slots=True)
+class Truth:
+    """What was sent, for frames.parquet and samples.parquet."""
+
+    frames: list[dict[str, object]] = field(default_factory=list)
+    samples: list[dict[str, object]] = field(default_factory=list)
+
+
+class Emulator:
+    """Both emulated MCUs over one :class:`~firmware_stubs.drone.Drone`."""
+
+    def __init__(self, config: EmulatorConfig) -> None:
+        self._mono0 = time.monotonic_ns()  # simulated time starts with the process
+        if config.time_scale <= 0:
+            raise EmulatorError(f"--time-scale must be > 0, got {config.time_scale!r}")
+        if config.fps <= 0 or config.fps > 60:
+            raise EmulatorError(f"--fps must be in (0, 60], got {config.fps!r}")
+        self.config = config
+        faults = config.faults
+        self._boot_ns = faults.boot_ms * 1_000_000
+        self.drone = Drone(config.scenario, config.seed, faults)
+        self.stm32 = Stm32(
+            self.drone, Stm32Config(faults.stm32_drift_ppm, time_scale=config.time_scale)
+        )
+        if faults.stm32_reboot_s >= 0:
+            self._reboot_ns: int | None = int(faults.stm32_reboot_s * 1e9)
+        else:
+            self._reboot_ns = None
+        self.gap8 = Gap8(self.drone, Gap8Config(config.fps, faults.nina_order, faults.camera_drop))
+        self._radio_rng = self.drone.streams.radio
+        self.truth = Truth()
+        self._stop = False
+        self._selector = selectors.DefaultSelector()
+        self._udp = self._bind_udp(config.radio_port)
+        self._listener = self._bind_tcp(config.camera_port)
+        self._client: _Client | None = None
+        self._selector.register(self._udp, selectors.EVENT_READ, "udp")
+        self._selector.register(self._listener, selectors.EVENT_READ, "listen")
+
+    # ---------------------------------------------------------------- sockets
+    @staticmethod
+    def _bind_udp(port: int) -> socket.socket:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            sock.bind((LOOPBACK, port))
+        except OSError as err:
+            sock.close()
+            raise EmulatorError(
+                f"cannot bind UDP {LOOPBACK}:{port!r}: {err}; pass --radio-port 0 for a free port"
+            ) from err
+        sock.setblocking(False)
+        return sock
+
+    @staticmethod
+    def _bind_tcp(port: int) -> socket.socket:
+        sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            sock.bind((LOOPBACK, port))
+        except OSError as err:
+            sock.close()
+            raise EmulatorError(
+                f"cannot bind TCP {LOOPBACK}:{port!r}: {err}; pass --camera-port 0 for a free port"
+            ) from err
+        sock.listen(1)  # NINA: listen(sock, 1), one client at a time
+        sock.setblocking(False)
+        return sock
+
+    @property
+    def radio_uri(self) -> str:
+        return f"udp://{LOOPBACK}:{self._udp.getsockname()[1]}"
+
+    @property
+    def camera_uri(self) -> str:
+        return f"tcp://{LOOPBACK}:{self._listener.getsockname()[1]}"
+
+    def ready_line(self) -> str:
+        return f"emulator ready radio={self.radio_uri} camera={self.camera_uri}"
+
+    # ------------------------------------------------------------------ time
+    def now_t_ns(self) -> int:
+        """Simulated ns since the reset pulse (negative during the boot before it)."""
+        elapsed = time.monotonic_ns() - self._mono0
+        return int(elapsed * self.config.time_scale) - self._boot_ns
+
+    def _wall_s_until(self, t_ns: int) -> float:
+        return (t_ns - self.now_t_ns()) / self.config.time_scale * 1e-9
+
+    def request_stop(self) -> None:
+        """Ask the loop to finish (signal handlers call this)."""
+        self._stop = True
+
+    # ------------------------------------------------------------------ loop
+    def serve(self, on_ready: Callable[[str], None] | None = None) -> Truth:
+        """Serve until the duration is over or :meth:`request_stop`; then write the truth."""
+        if on_ready is not None:
+            on_ready(self.ready_line())
+        end_t = None
+        if self.config.duration_s is not None:
+            end_t = int(self.config.duration_s * 1e9) - self._boot_ns
+        try:
+            while not self._stop:
+                now = self.now_t_ns()
+                if end_t is not None and now >= end_t:
+                    break
+                self._tick(now)
+                deadlines = [self.gap8.next_event_ns()]
+                due = self.stm32.next_due_ns()
+                if due is not None:
+                    deadlines.append(due)
+                if end_t is not None:
+                    deadlines.append(end_t)
+                timeout = min(MAX_SLEEP_S, max(0.0, self._wall_s_until(min(deadlines))))
+                for key, _ in self._selector.select(timeout):
+                    self._on_ready(key.data)
+        finally:
+            self.close()
+        if self.config.truth_dir is not None:
+            write_truth(self.config.truth_dir, self.truth.frames, self.truth.samples)
+        return self.truth
+
+    def close(self) -> None:
+        if self._client is not None:
+            self._drop_client()
+        for sock in (self._udp, self._listener):
+            with contextlib.suppress(KeyError, ValueError):
+                self._selector.unregister(sock)
+            sock.close()
+        self._selector.close()
+
+    def _tick(self, now: int) -> None:
+        if self._reboot_ns is not None and now >= self._reboot_ns:
+            # the STM32 reboots: no log packets for a while, then its counter restarts (clock)
+            self.stm32.rebooting_until_ns = self._reboot_ns + (
+                self.config.faults.stm32_reboot_ms * 1_000_000
+            )
+            self._reboot_ns = None
+        self.stm32.check_watchdog(time.monotonic_ns())
+        for packet in self.stm32.due_log_packets(now):
+            self._send_log(packet)
+        for write in self.gap8.pop_due(now):
+            self._deliver(write)
+
+    def _on_ready(self, what: str) -> None:
+        if what == "udp":
+            self._serve_udp()
+        elif what == "listen":
+            self._accept()
+        elif what == "client":
+            self._client_event()
+
+    # ------------------------------------------------------------------ radio
+    def _serve_udp(self) -> None:
+        for _ in range(256):  # drain what is queued, then let the loop run
+            try:
+                data, addr = self._udp.recvfrom(2048)
+            except (BlockingIOError, InterruptedError):
+                return
+            except OSError:  # e.g. ICMP port unreachable from a client that went away
+                continue
+            for reply in self.stm32.handle(data, addr, self.now_t_ns(), time.monotonic_ns()):
+                self._sendto(reply, addr)
+
+    def _sendto(self, data: bytes, addr: tuple[str, int]) -> None:
+        try:
+            self._udp.sendto(data, addr)
+        except BlockingIOError:
+            # the loopback send buffer is full: wait for room rather than drop a reply
+            self._selector.select(0.001)
+            with contextlib.suppress(OSError):
+                self._udp.sendto(data, addr)
+        except OSError:
+            pass  # the peer's port is gone; cflib will reconnect from a new port
+
+    def _send_log(self, packet: LogPacket) -> None:
+        peer = self.stm32.peer
+        if peer is None:
+            return
+        if self.config.faults.radio_loss > 0 and (
+            self._radio_rng.random() < self.config.faults.radio_loss
+        ):
+            return
+        self._sendto(packet.data, peer)
+        row: dict[str, object] = {
+            "block": packet.block_id,
+            "tick": packet.tick,
+            "epoch": packet.epoch,
+            "true_ns": packet.t_ns,
+        }
+        row.update(packet.values)
+        self.truth.samples.append(row)
+
+    # ----------------------------------------------------------------- camera
+    def _accept(self) -> None:
+        try:
+            sock, _ = self._listener.accept()
+        except (BlockingIOError, InterruptedError):
+            return
+        sock.setblocking(False)
+        sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self._client = _Client(sock)
+        # one client at a time: stop accepting until this one goes (backlog 1 queues the next)
+        self._selector.unregister(self._listener)
+        self._selector.register(sock, selectors.EVENT_READ, "client")
+
+    def _drop_client(self) -> None:
+        client = self._client
+        if client is None:
+            return
+        self._client = None
+        with contextlib.suppress(KeyError, ValueError):
+            self._selector.unregister(client.sock)
+        client.sock.close()
+        with contextlib.suppress(KeyError, ValueError, OSError):
+            self._selector.register(self._listener, selectors.EVENT_READ, "listen")
+
+    def _client_event(self) -> None:
+        client = self._client
+        if client is None:
+            return
+        try:
+            data = client.sock.recv(4096)
+        except (BlockingIOError, InterruptedError):
+            data = b"?"
+        except OSError:
+            data = b""
+        if not data:
+            self._drop_client()
+            return
+        self._flush(client)
+
+    def _flush(self, client: _Client) -> bool:
+        while client.backlog:
+            try:
+                sent = client.sock.send(client.backlog)
+            except (BlockingIOError, InterruptedError):
+                break
+            except OSError:
+                self._drop_client()
+                return False
+            del client.backlog[:sent]
+        events = selectors.EVENT_READ | (selectors.EVENT_WRITE if client.backlog else 0)
+        with contextlib.suppress(KeyError, ValueError):
+            self._selector.modify(client.sock, events, "client")
+        return True
+
+    def _deliver(self, write: Write) -> None:
+        client = self._client
+        if client is None:
+            return  # NINA discards data while nobody is connected; the GAP8 keeps going
+        if write.first:
+            client.receiving_seq = write.seq
+            client.frame_has_header = client.seen_header
+        if client.backlog:
+            client.backlog += write.data
+        else:
+            try:
+                sent = client.sock.send(write.data)  # one send() per NINA write
+            except (BlockingIOError, InterruptedError):
+                sent = 0
+            except OSError:
+                self._drop_client()
+                return
+            client.backlog += write.data[sent:]
+        if len(client.backlog) > MAX_CLIENT_BACKLOG_BYTES:
+            self._drop_client()
+            return
+        if not self._flush(client):
+            return
+        if write.is_header:
+            client.seen_header = True
+        if write.last and write.truth is not None and client.receiving_seq == write.seq:
+            self.truth.frames.append(_frame_row(write.truth, client.frame_has_header))
+
+
+def _frame_row(truth: FrameTruth, has_header: bool) -> dict[str, object]:
+    row: dict[str, object] = asdict(truth)
+    row["has_header"] = has_header
+    return row

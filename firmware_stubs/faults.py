@@ -1,0 +1,84 @@
+"""Pure. Fault switches of the emulator (``--fault NAME=VALUE``, repeatable).
+
+Each fault has a name, a type, a default (= off / nominal) and one line of help;
+``dronet-collect emulate --list-faults`` prints this table. Radio loss only ever drops LOGDATA
+packets: a dropped *reply* would hang cflib for ever (crtp-udp.md §2), which no real link does.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, fields, replace
+
+from firmware_stubs.errors import EmulatorError
+from schemas.wire import NinaOrder
+
+
+@dataclass(frozen=True, slots=True)
+class Faults:
+    """All switches; field comments are the ``--list-faults`` help."""
+
+    camera_drop: float = 0.0  # probability that a captured frame is never sent (GAP8/NINA drop)
+    radio_loss: float = 0.0  # probability that a LOGDATA packet is lost (replies never are)
+    stm32_reboot_s: float = -1.0  # reboot the STM32 at this simulated second (new tick epoch)
+    stm32_reboot_ms: int = 300  # how long the rebooting STM32 sends no log packets
+    stm32_resync_ms: int = 600  # reboot -> its new reset pulse (logs carry tick 0 meanwhile)
+    tick_start: int = 0  # GPIO counters start here (0xFFFF00 → 24-bit wrap; 0xD8F0 → FF D8 trailer)
+    nina_order: NinaOrder = NinaOrder.A  # where NINA puts FF D9: A legacy, B fixed firmware
+    drift_ppm: float = 80.0  # GAP8 oscillator error (+ = slower ticks)
+    rearm_jitter_us: float = 40.0  # mean extra delay of each 15 ms re-arm
+    stm32_drift_ppm: float = -25.0  # STM32 crystal error (log schedule)
+    boot_ms: int = 100  # process start -> the GPIO reset pulse (tick 0)
+
+
+FAULT_HELP: dict[str, str] = {
+    "camera_drop": "probability that a captured frame is never sent (GAP8/NINA drop)",
+    "radio_loss": "probability that a LOGDATA packet is lost (replies never are)",
+    "stm32_reboot_s": "reboot the STM32 at this simulated second (a new tick epoch); <0 = never",
+    "stm32_reboot_ms": "how long the rebooting STM32 sends no log packets",
+    "stm32_resync_ms": "reboot -> its new reset pulse (its logs carry tick 0 meanwhile)",
+    "tick_start": "GPIO counters start here (0xFFFF00: 24-bit wrap soon; 0xD8F0: FF D8 trailer)",
+    "nina_order": "where NINA puts FF D9: A (legacy, default) or B (fixed firmware)",
+    "drift_ppm": "GAP8 oscillator error in ppm (+ = slower ticks)",
+    "rearm_jitter_us": "mean extra delay of each 15 ms re-arm, µs",
+    "stm32_drift_ppm": "STM32 crystal error in ppm (the log schedule)",
+    "boot_ms": "process start -> the GPIO reset pulse (tick 0), simulated ms",
+}
+
+
+def describe_faults() -> list[tuple[str, str, str]]:
+    """(name, default, help) for every fault."""
+    helps = FAULT_HELP
+    defaults = Faults()
+    return [(f.name, str(getattr(defaults, f.name)), helps.get(f.name, "")) for f in fields(Faults)]
+
+
+def parse_faults(items: Iterable[str]) -> Faults:
+    """``parse_faults(["radio_loss=0.01", "nina_order=B"])``; bad input raises EmulatorError."""
+    faults = Faults()
+    known = {f.name: f for f in fields(Faults)}
+    for item in items:
+        name, sep, raw = item.partition("=")
+        name = name.strip().replace("-", "_")
+        if not sep or name not in known:
+            raise EmulatorError(
+                f"bad fault {item!r}: expected NAME=VALUE with NAME one of {sorted(known)!r} "
+                "(see `dronet-collect emulate --list-faults`)"
+            )
+        current = getattr(faults, name)
+        try:
+            value: object
+            if isinstance(current, NinaOrder):
+                value = NinaOrder(raw.strip().upper())
+            elif isinstance(current, bool):
+                value = raw.strip().lower() in ("1", "true", "yes", "on")
+            elif isinstance(current, int):
+                value = int(raw.strip(), 0)
+            else:
+                value = float(raw)
+        except ValueError as err:
+            raise EmulatorError(f"bad value in fault {item!r}: {err}") from err
+        if name in ("camera_drop", "radio_loss") and not 0.0 <= float(value) <= 1.0:
+            raise EmulatorError(f"fault {item!r} is a probability; give a value in [0, 1]")
+        faults = replace(faults, **{name: value})  # type: ignore[arg-type]
+    return faults

@@ -1,0 +1,180 @@
+"""Pure. The GAP8 frame streamer and the NINA's TCP writes, as a schedule of timed writes.
+
+The pulp-dronet frame loop is strictly sequential (aideck-stream.md §1): capture (exposure, then
+readout), encode chunk by chunk on the FC — each chunk goes over SPI and NINA ``send()``s it as
+soon as it is coded — and after the final chunk the tick is latched into the u64 trailer. Then
+NINA sends, on the final packet, in order A: ``FF D9``, ``final‖tick``, ``HDR306``; in order B:
+``final‖tick``, ``FF D9``, ``HDR306``. The first frame after boot has no header in front of it.
+The next capture starts one frame period after the previous one, or right after the previous
+frame's last write when encoding took longer.
+
+Timing model (simulated ns): readout 8 ms after exposure, 3.2 ms per coded chunk (FC encode +
+SPI), 0.2 ms per NINA write. So a ~5 kB frame (7 chunks) is latched ~31 ms after its exposure
+ends: the trailer tick is *late* by 2–3 ticks, which the sync stage has to compensate.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from collections import deque
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from firmware_stubs.drone import Drone
+from firmware_stubs.jpeg import encode_gap8, split_chunks
+from firmware_stubs.world import first_hit
+from schemas.wire import JPEG_EOI, NOMINAL_FPS, NinaOrder
+
+READOUT_NS = 8_000_000
+CHUNK_NS = 3_200_000
+NINA_WRITE_NS = 200_000
+FIRST_CAPTURE_NS = 40_000_000  # after the reset pulse: the GAP8 starts capturing after sync
+
+
+@dataclass(frozen=True, slots=True)
+class FrameTruth:
+    """Ground truth of one frame (a row of frames.parquet, minus what the link adds)."""
+
+    seq: int  # GAP8 capture counter since boot (gaps = frames never sent)
+    tick: int  # the u64 trailer value
+    exposure_ns: int  # mid-exposure, ns since the reset pulse
+    latch_ns: int  # when the trailer tick was latched
+    range_true_mm: int  # geometric distance along the heading at mid-exposure
+    ahead: str  # what that distance is to: "wall", "object", "pedestrian" or "none"
+    yaw_rate_cmd: float  # the pilot's normalised yaw stick [-1, 1] at mid-exposure
+    yaw_rate_cmd_dps: float
+    x_m: float
+    y_m: float
+    z_m: float
+    yaw_rad: float
+    exposure_time_ns: int  # how long the shutter was open
+    jpeg_bytes: int  # size of the reassembled JPEG (header + entropy + FF D9)
+    jpeg_crc32: int  # of the reassembled JPEG, to compare with what a client rebuilt
+
+
+@dataclass(frozen=True, slots=True)
+class Write:
+    """One NINA ``send()`` at simulated time ``t_ns``."""
+
+    t_ns: int
+    data: bytes
+    seq: int
+    first: bool  # first write of this frame
+    last: bool  # last write of this frame (the header after it)
+    is_header: bool
+    truth: FrameTruth | None  # on the last write only
+
+
+@dataclass(frozen=True, slots=True)
+class Gap8Config:
+    fps: float = NOMINAL_FPS
+    nina_order: NinaOrder = NinaOrder.A
+    drop_rate: float = 0.0
+
+
+class Gap8:
+    """Produces the NINA write schedule from the drone's camera and clock."""
+
+    def __init__(self, drone: Drone, config: Gap8Config) -> None:
+        self.drone = drone
+        self.config = config
+        self._rng = drone.streams.gap8
+        self._period_ns = round(1e9 / config.fps)
+        self._next_capture_ns = FIRST_CAPTURE_NS
+        self._seq = 0
+        self._pending: deque[Write] = deque()
+        self.header: bytes | None = None
+
+    def next_event_ns(self) -> int:
+        """Simulated time of the next write (or of the next capture, which makes writes)."""
+        if self._pending:
+            return self._pending[0].t_ns
+        return self._next_capture_ns
+
+    def pop_due(self, t_ns: int) -> list[Write]:
+        """Every write due at or before ``t_ns``, in order."""
+        out = []
+        while True:
+            if not self._pending and self._next_capture_ns <= t_ns:
+                self._capture()
+                continue
+            if self._pending and self._pending[0].t_ns <= t_ns:
+                out.append(self._pending.popleft())
+                continue
+            return out
+
+    def _capture(self) -> None:
+        start_ns = self._next_capture_ns
+        seq = self._seq
+        self._seq += 1
+        drone = self.drone
+        exposure_time = drone.camera.next_exposure_ns()
+        mid_ns = start_ns + exposure_time // 2
+        pose = drone.pose_at(mid_ns)
+        capture = drone.camera.capture(pose, mid_ns, seq)
+        encoded = encode_gap8(capture.image)
+        self.header = encoded.header
+        chunks = split_chunks(len(encoded.entropy), self._rng)
+        dropped = self._rng.random() < self.config.drop_rate
+        t = start_ns + capture.exposure_ns + READOUT_NS
+        writes: list[tuple[int, bytes, bool]] = []
+        offset = 0
+        for size in chunks[:-1]:
+            t += CHUNK_NS
+            writes.append((t, encoded.entropy[offset : offset + size], False))
+            offset += size
+        t += CHUNK_NS
+        latch_ns = t
+        tick = drone.clock.gap8_tick_at(latch_ns)
+        final = encoded.entropy[offset:] + struct.pack("<Q", tick)
+        nina = (
+            [JPEG_EOI, final] if self.config.nina_order == NinaOrder.A else [final, JPEG_EOI]
+        ) + [encoded.header]
+        for i, data in enumerate(nina):
+            writes.append((t + (i + 1) * NINA_WRITE_NS, data, i == len(nina) - 1))
+        state = drone.flight.state_at(mid_ns)
+        ahead_m, ahead_kind = first_hit(drone.plan.world, pose.x_m, pose.y_m, pose.yaw_rad, mid_ns)
+        jpeg = encoded.to_jpeg()
+        truth = FrameTruth(
+            seq=seq,
+            tick=tick,
+            exposure_ns=mid_ns,
+            latch_ns=latch_ns,
+            range_true_mm=round(1000 * ahead_m),
+            ahead="none" if ahead_kind is None else ahead_kind.name.lower(),
+            yaw_rate_cmd=state.stick,
+            yaw_rate_cmd_dps=state.yaw_rate_cmd_dps,
+            x_m=state.x_m,
+            y_m=state.y_m,
+            z_m=state.z_m,
+            yaw_rad=state.yaw_rad,
+            exposure_time_ns=capture.exposure_ns,
+            jpeg_bytes=len(jpeg),
+            jpeg_crc32=_crc32(jpeg),
+        )
+        end_ns = writes[-1][0]
+        jitter = int(self._rng.normal(0.0, 1.5e6))
+        self._next_capture_ns = max(start_ns + self._period_ns + jitter, end_ns + 1_000_000)
+        if dropped:
+            return
+        last = len(writes) - 1
+        for i, (when, data, is_header) in enumerate(writes):
+            self._pending.append(
+                Write(when, data, seq, i == 0, i == last, is_header, truth if i == last else None)
+            )
+
+
+def _crc32(data: bytes) -> int:
+    return zlib.crc32(data)
+
+
+def image_of(jpeg: bytes) -> np.ndarray:
+    """Decode a reassembled JPEG (tests and the contact sheet)."""
+    out = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_UNCHANGED)
+    if out is None:
+        raise ValueError("not a decodable JPEG")
+    image: np.ndarray = out
+    return image

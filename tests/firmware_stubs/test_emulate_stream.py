@@ -1,0 +1,85 @@
+"""The GAP8/NINA TCP stream, read by a plain client written from the protocol doc."""
+
+from __future__ import annotations
+
+import zlib
+from collections.abc import Callable
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+
+from tests.firmware_stubs.conftest import RunningEmulator
+from tests.firmware_stubs.stream_client import receive_frames
+
+pytestmark = pytest.mark.slow
+MEAN_TICK_S = (15e6 * (1 + 80e-6) + 40e3) * 1e-9
+
+
+@pytest.mark.parametrize("order", ["A", "B"])
+def test_client_reassembles_valid_jpegs_with_increasing_ticks(
+    emulator_factory: Callable[..., RunningEmulator], order: str
+) -> None:
+    emu = emulator_factory("--time-scale", "3", "--fault", f"nina_order={order}")
+    frames = receive_frames(emu.camera_port, order, seconds=2.5)
+    assert emu.stop() == 0
+    assert len(frames) >= 50, len(frames)  # ~7.5 s simulated at 10 frame/s
+    for frame in frames:
+        image = cv2.imdecode(np.frombuffer(frame.jpeg, np.uint8), cv2.IMREAD_UNCHANGED)
+        assert image is not None and image.shape == (244, 324) and image.dtype == np.uint8
+    ticks = np.array([f.tick for f in frames])
+    assert np.all(np.diff(ticks) > 0)
+    rate_hz = (len(ticks) - 1) / ((ticks[-1] - ticks[0]) * MEAN_TICK_S)
+    assert rate_hz == pytest.approx(10.0, rel=0.10)
+    # every reassembled frame is byte-identical to what the emulator sent
+    truth = pd.read_parquet(emu.truth / "frames.parquet").set_index("tick")
+    for frame in frames:
+        assert zlib.crc32(frame.jpeg) == truth.loc[frame.tick, "jpeg_crc32"]
+        assert len(frame.jpeg) == truth.loc[frame.tick, "jpeg_bytes"]
+
+
+def test_ticks_run_k_times_faster_at_time_scale_k(
+    emulator_factory: Callable[..., RunningEmulator],
+) -> None:
+    emu = emulator_factory("--time-scale", "3")
+    frames = receive_frames(emu.camera_port, "A", seconds=3.0)
+    assert emu.stop() == 0
+    ticks = np.array([f.tick for f in frames], dtype=np.float64)
+    host_s = np.array([f.host_ns for f in frames], dtype=np.float64) * 1e-9
+    slope = np.polyfit(host_s, ticks, 1)[0]
+    # frame arrival jitters by a few ms against 15 s of simulated ticks: 2 % is generous
+    assert slope == pytest.approx(3.0 / MEAN_TICK_S, rel=0.02)
+
+
+def test_same_scenario_and_seed_give_byte_identical_frames(
+    emulator_factory: Callable[..., RunningEmulator],
+) -> None:
+    runs = []
+    for _ in range(2):
+        emu = emulator_factory("--scenario", "u-turn", "--seed", "11", "--time-scale", "3")
+        frames = receive_frames(emu.camera_port, "A", seconds=2.5)
+        assert emu.stop() == 0
+        runs.append({f.tick: f.jpeg for f in frames})
+    common = set(runs[0]) & set(runs[1])
+    assert len(common) >= 30
+    assert all(runs[0][t] == runs[1][t] for t in common)
+    other = emulator_factory("--scenario", "u-turn", "--seed", "12", "--time-scale", "3")
+    frames = receive_frames(other.camera_port, "A", seconds=1.5)
+    assert other.stop() == 0
+    assert sum(runs[0].get(f.tick) == f.jpeg for f in frames) == 0
+
+
+def test_duration_writes_the_truth_and_exits_0(
+    emulator_factory: Callable[..., RunningEmulator],
+) -> None:
+    emu = emulator_factory("--duration", "2", "--time-scale", "3")
+    frames = receive_frames(emu.camera_port, "A", seconds=1.5)
+    assert emu.proc.wait(timeout=20) == 0
+    truth = pd.read_parquet(emu.truth / "frames.parquet")
+    assert {f.tick for f in frames} <= set(truth["tick"])
+    assert list(truth.columns[:10]) == [
+        "seq", "tick", "exposure_ns", "latch_ns", "range_true_mm", "yaw_rate_cmd",
+        "x_m", "y_m", "z_m", "yaw_rad",
+    ]  # fmt: skip
+    assert (truth["latch_ns"] > truth["exposure_ns"]).all()
