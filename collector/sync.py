@@ -23,6 +23,7 @@ arrival timing, so both give identical matches (``tests/collector/test_sync_onli
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -222,7 +223,7 @@ class _Epoch:
     uid: I64 = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     arrival_host: list[int] = field(default_factory=list)
     arrival_tick: list[int] = field(default_factory=list)
-    frames: list[_Frame] = field(default_factory=list)  # WAITING frames, arrival order
+    frames: list[_Frame] = field(default_factory=list)  # WAITING frames by (tick, rank)
     placed_frames: list[_Frame] = field(default_factory=list)  # for the segment windows
     refined: dict[int, list[tuple[int, int, int]]] = field(default_factory=dict)  # (t, tick, uid)
 
@@ -373,8 +374,7 @@ class SyncEngine:
                 continue
             ep = self._epochs[epoch]
             hosts = ep.arrival_host
-            i = int(np.searchsorted(np.asarray(hosts, dtype=np.int64), frame.host_ns, "right")) - 1
-            i = max(i, 0)
+            i = max(bisect.bisect_right(hosts, frame.host_ns) - 1, 0)
             elapsed = (frame.host_ns - hosts[i]) * cfg.time_scale / cfg.nominal_tick_ns
             expected = ep.arrival_tick[i] + elapsed
             if abs(frame.tick - expected) > cfg.window_ticks or frame.tick < (
@@ -383,7 +383,7 @@ class SyncEngine:
                 frame.status = _Status.UNPLACED
                 continue
             frame.status = _Status.WAITING
-            ep.frames.append(frame)
+            bisect.insort(ep.frames, frame, key=lambda f: (f.tick, f.rank))
 
     def _consolidate(self, ep: _Epoch) -> None:
         if not ep.pend:
@@ -412,7 +412,8 @@ class SyncEngine:
             a = int(np.searchsorted(ep.tick, lo_tick - w, "left"))
             z = int(np.searchsorted(ep.tick, hi_tick + w, "left"))
             win_frames = [f for f in ep.placed_frames if lo_tick - w <= f.tick < lo_tick]
-            core_frames = [f for f in ep.frames if f.tick < hi_tick]
+            split = bisect.bisect_left(ep.frames, hi_tick, key=lambda f: f.tick)
+            core_frames = ep.frames[:split]
             window = win_frames + core_frames
             inp = SegmentInput(
                 core_lo_tick=lo_tick,
@@ -457,7 +458,7 @@ class SyncEngine:
             ):
                 frame.status, frame.latch_ns, frame.consistent = _Status.PLACED, latch, bool(ok)
                 ep.placed_frames.append(frame)
-            ep.frames = [f for f in ep.frames if f.tick >= hi_tick]
+            del ep.frames[:split]
             ep.placed_frames = [f for f in ep.placed_frames if f.tick >= hi_tick - w]
 
     def _frames_ready(self, inp: SegmentInput, hi_tick: int, origin_ns: int) -> bool:
