@@ -219,6 +219,13 @@ def test_page_shows_recorded_frames_plots_and_stays_local(
         _choose_sequence(page, other.acquisition_id)
         page.wait_frame(render_frame(0, other.frames[0]))
 
+        # Play runs at the recorded rate (~4 s here) and stops on the last frame.
+        page.page.get_by_role("button", name="▶ play (space)").click()
+        page.wait_text("pause (space)")
+        page.wait_text(f"frame {N_FRAMES - 1} / {N_FRAMES - 1}", timeout_ms=60_000)
+        page.wait_text("▶ play (space)")
+        page.wait_frame(render_frame(N_FRAMES - 1, other.frames[-1]))
+
         assert page.external_requests() == []
         page.page.close()
     finally:
