@@ -13,6 +13,7 @@ import typer
 
 from labeling.browse_data import open_source
 from labeling.browse_view import BrowseApp
+from labeling.cli import load_config
 
 LOOPBACK = "127.0.0.1"
 DEFAULT_PORT = 8080
@@ -45,13 +46,22 @@ def browse(
             "(default: the one its manifest.json names).",
         ),
     ] = None,
+    config: Annotated[
+        Path | None,
+        typer.Option(
+            exists=True,
+            dir_okay=False,
+            help="The TOML build config whose labelling rule to show for recordings "
+            "(default: the build's defaults).",
+        ),
+    ] = None,
 ) -> None:
     """Browse sequences frame by frame in a web page; fix labels (saved to <acq>.overrides.json).
 
     Keys: A/D previous/next, Q/E -/+10 frames, space play/pause, C toggle collision,
     X delete/undelete (Ctrl+K lists them).
     """
-    source = open_source(path, sessions)
+    source = open_source(path, sessions, load_config(config, None))
     if host != LOOPBACK:
         typer.echo(f"warning: serving on {host!r}, reachable from other machines", err=True)
     stop = threading.Event()

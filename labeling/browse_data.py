@@ -23,14 +23,13 @@ import pyarrow.dataset as pads
 from numpy.typing import NDArray
 
 from labeling.browse_state import SequenceInfo, SequenceTrack
+from labeling.config import BuildConfig
 from labeling.errors import BrowseError, DatasetError
+from labeling.labels import YAW_SOURCE_COLUMNS, collision_labels, yaw_rate_labels
 from labeling.load import Acquisition, iter_jpegs, load_recordings, overrides_path
 from schemas.acquisition import Characteristics
 from schemas.errors import ConfigError
 from schemas.overrides import OVERRIDES_SUFFIX, Overrides, dump_overrides, parse_overrides
-from schemas.wire import RANGE_STATUS_VALID, YAW_RATE_FULL_STICK_DPS
-
-COLLISION_THRESHOLD_MM = 2000  # DESIGN §5: an obstacle in line of sight closer than 2 m
 
 MCAP_SUFFIX = ".mcap"
 MANIFEST_FILE = "manifest.json"
@@ -117,11 +116,12 @@ class RecordingsSource:
     touches the file (a 5-minute acquisition is ~3000 frames, ~30 MB).
     """
 
-    def __init__(self, directory: Path) -> None:
+    def __init__(self, directory: Path, config: BuildConfig | None = None) -> None:
         try:
             self._acquisitions = {a.acquisition_id: a for a in load_recordings(directory)}
         except DatasetError as err:
             raise BrowseError(str(err)) from err
+        self._config = config or BuildConfig()
         self._loaded: dict[str, _Loaded] = {}
 
     def sequences(self) -> tuple[SequenceInfo, ...]:
@@ -143,11 +143,12 @@ class RecordingsSource:
         loaded = self._loaded.get(acquisition_id)
         if loaded is None:
             self._loaded.clear()
-            loaded = self._loaded[acquisition_id] = self._read(self._acquisitions[acquisition_id])
+            acquisition = self._acquisitions[acquisition_id]
+            loaded = self._loaded[acquisition_id] = self._read(acquisition, self._config)
         return loaded
 
     @staticmethod
-    def _read(acquisition: Acquisition) -> _Loaded:
+    def _read(acquisition: Acquisition, config: BuildConfig) -> _Loaded:
         frames = acquisition.frames.sort_values("t_exposure_ns", kind="stable")
         seqs = frames["frame_seq"].to_numpy(dtype=np.int64)
         wanted = dict(zip(seqs.tolist(), frames["host_receive_ns"].tolist(), strict=True))
@@ -168,33 +169,28 @@ class RecordingsSource:
             frames["range_mm"].astype("Float64").to_numpy(np.float64, na_value=np.nan),
             dtype=np.float64,
         )
-        yaw_dps = frames["yaw_rate_cmd_dps"].to_numpy(np.float64)
+        yaw_dps = frames[YAW_SOURCE_COLUMNS[config.yaw.source]].to_numpy(np.float64)
+        # The build's own rule (labeling.labels), so the page shows what the next build makes;
+        # a frame without a matched reading has no label (-1) rather than a made-up 0.
+        collision, _valid = collision_labels(
+            range_mm, range_status.astype(np.float64), config.collision
+        )
+        collision[range_status < 0] = -1
         track = SequenceTrack(
             acquisition_id=acquisition.acquisition_id,
             frame_seq=seqs,
             t_exposure_ns=frames["t_exposure_ns"].to_numpy(np.int64),
             range_mm=range_mm,
             range_status=range_status,
-            yaw_rate=np.clip(yaw_dps / YAW_RATE_FULL_STICK_DPS, -1.0, 1.0),
+            yaw_rate=yaw_rate_labels(yaw_dps, config.yaw),
             yaw_rate_dps=yaw_dps,
-            collision=_rule_collision(range_mm, range_status),
+            collision=collision,
             x_m=frames["x_m"].to_numpy(np.float64),
             y_m=frames["y_m"].to_numpy(np.float64),
             z_m=frames["z_m"].to_numpy(np.float64),
             yaw_deg=frames["yaw_deg"].to_numpy(np.float64),
         )
         return _Loaded(track, tuple(by_seq[seq] for seq in seqs.tolist()))
-
-
-def _rule_collision(
-    range_mm: NDArray[np.float64], range_status: NDArray[np.int64]
-) -> NDArray[np.int8]:
-    """DESIGN §5's default rule for display: 1 when the reading is valid and < 2 m; -1 when the
-    frame has no matched reading. The build's configured rule decides the dataset's labels."""
-    close = (range_status == RANGE_STATUS_VALID) & (range_mm < COLLISION_THRESHOLD_MM)
-    labels: NDArray[np.int8] = close.astype(np.int8)
-    labels[range_status < 0] = -1
-    return labels
 
 
 # ---------------------------------------------------------------------------- dataset
@@ -356,14 +352,18 @@ def _manifest_dir(root: Path) -> Path | None:
 # ---------------------------------------------------------------------------- dispatch
 
 
-def open_source(path: Path, sessions_dir: Path | None = None) -> SequenceSource:
-    """A recordings directory (``*.mcap`` in it) or a built dataset (``*.parquet`` below it)."""
+def open_source(
+    path: Path, sessions_dir: Path | None = None, config: BuildConfig | None = None
+) -> SequenceSource:
+    """A recordings directory (``*.mcap`` in it) or a built dataset (``*.parquet`` below it).
+
+    ``config`` gives the labelling rule shown for recordings (a dataset carries its labels)."""
     if not path.is_dir():
         raise BrowseError(
             f"{str(path)!r} is not a directory; pass a directory of recordings or a dataset"
         )
     if any(path.glob(f"*{MCAP_SUFFIX}")):
-        return RecordingsSource(path)
+        return RecordingsSource(path, config)
     if any(path.rglob("*.parquet")):
         return DatasetSource(path, sessions_dir)
     raise BrowseError(

@@ -26,16 +26,12 @@ from numpy.typing import NDArray
 from viser._messages import HotkeyKey
 
 from labeling import browse_state as bs
-from labeling.browse_data import (
-    COLLISION_THRESHOLD_MM,
-    SequenceSource,
-    read_overrides,
-    write_overrides,
-)
+from labeling.browse_data import SequenceSource, read_overrides, write_overrides
 from labeling.errors import BrowseError
 from schemas.wire import IMAGE_HEIGHT, IMAGE_WIDTH
 
 NO_SEQUENCE = "(none)"
+THRESHOLD_LINE_MM = 2000.0  # the default collision threshold, drawn on the range plot
 FRUSTUM_FOV_V_DEG = 60.0  # display only: roughly the AI-deck Himax lens, vertical
 FRUSTUM_SCALE_M = 0.25
 PLAY_POLL_S = 0.02  # the play thread's longest sleep; frames follow the recorded times
@@ -305,7 +301,7 @@ class BrowseApp:
         self._x_s = bs.relative_seconds(track.t_exposure_ns).astype(np.float32)
         self._range_f32 = track.range_mm.astype(np.float32)
         self._yaw_f32 = track.yaw_rate.astype(np.float32)
-        self._threshold = np.full(len(track), float(COLLISION_THRESHOLD_MM), dtype=np.float32)
+        self._threshold = np.full(len(track), THRESHOLD_LINE_MM, dtype=np.float32)
         self._state = bs.open_sequence(self._state, track, overrides)
         self._render_all()
 

@@ -24,6 +24,8 @@ from labeling.browse_data import (
 )
 from labeling.browse_state import FilterField
 from labeling.browse_view import BrowseApp
+from labeling.build import build_dataset
+from labeling.config import BuildConfig, CollisionConfig
 from labeling.errors import BrowseError
 from schemas.overrides import FrameEdit, Overrides, parse_overrides
 from tests.fixtures.mcap_factory import render_frame, write_acquisition, write_session
@@ -262,3 +264,43 @@ def test_a_filter_nothing_passes_leaves_nothing_to_edit(tmp_path: Path) -> None:
         assert viewer.state.current == "acq00"
     finally:
         viewer.close()
+
+
+def test_recordings_show_the_configured_rule(tmp_path: Path) -> None:
+    acq = write_acquisition(tmp_path, "acq0", n_frames=20, seed=4)
+    config = BuildConfig(collision=CollisionConfig(threshold_mm=3000))
+    track = open_source(tmp_path, config=config).track("acq0")
+    expected = [int(f.range_status == 0 and f.range_mm < 3000) for f in acq.frames]
+    assert track.collision.tolist() == expected
+
+
+@pytest.mark.slow
+def test_an_edit_made_on_a_built_dataset_is_applied_by_the_next_build(tmp_path: Path) -> None:
+    """The whole loop: build, browse the dataset, toggle a label, rebuild, see it applied."""
+    sessions = tmp_path / "sessions"
+    write_session(sessions, 2, n_frames=30, seed=6)
+    config = BuildConfig()
+    build_dataset(sessions, tmp_path / "ds", config, workers=1, show_progress=False)
+    source = open_source(tmp_path / "ds")  # the manifest leads back to the recordings
+    assert isinstance(source, DatasetSource)
+    acq = source.sequences()[0].acquisition_id
+    assert source.overrides_path(acq) == sessions / f"{acq}.overrides.json"
+    viewer = BrowseApp(source, port=0)
+    try:
+        track = source.track(acq)
+        assert track.has_pose and len(track) == source.sequences()[0].n_frames
+        frame_seq, label = int(track.frame_seq[3]), int(track.collision[3])
+        viewer.seek(3)
+        viewer.toggle_collision()
+    finally:
+        viewer.close()
+    build_dataset(sessions, tmp_path / "ds2", config, workers=1, show_progress=False)
+    rebuilt = pq.read_table(tmp_path / "ds2" / "data").to_pandas()
+    row = rebuilt[
+        (rebuilt["acquisition_id"] == acq)
+        & (rebuilt["frame_seq"] == frame_seq)
+        & rebuilt["augmentation"].isna()
+    ]
+    assert len(row) == 1
+    assert int(row["collision"].iloc[0]) == 1 - label
+    assert bool(row["collision_overridden"].iloc[0])
