@@ -1,0 +1,322 @@
+"""End to end: the real emulator process, the real recorder process, real cflib/UDP and TCP.
+
+The emulator's ``--truth`` files say what it sent; the MCAP file must hold it.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import signal
+import subprocess
+import time
+import zlib
+from collections import Counter
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import pytest
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from google.protobuf.descriptor_pb2 import FileDescriptorProto, FileDescriptorSet
+from mcap.reader import NonSeekingReader, make_reader
+
+from collector.recover import recover_file
+from schemas import topics
+from schemas.wire import LOG_BLOCKS, LOG_TICK_MODULUS
+from tests.collector.conftest import (
+    DRONET,
+    Emulator,
+    read_with_node,
+    start_emulator,
+    start_recorder,
+    wait_until_recording,
+)
+from tests.collector.test_mcap_io import EXPECTED_CHANNELS
+
+FLIGHT_S = 20  # the issue's figure: 20 s at time-scale 1
+# which truth column identifies a block's rows (truth samples are one table for all blocks)
+BLOCK_KEY = {spec.name: spec.variables[0] for spec in LOG_BLOCKS}
+
+
+def _messages(path: Path) -> dict[str, list[tuple[int, bytes]]]:
+    """(log_time, data) per topic, read with every CRC validated (chunks and data section)."""
+    found: dict[str, list[tuple[int, bytes]]] = {}
+    with path.open("rb") as stream:
+        for _schema, channel, message in NonSeekingReader(
+            stream, validate_crcs=True
+        ).iter_messages():
+            found.setdefault(channel.topic, []).append((message.log_time, message.data))
+    return found
+
+
+def _image_keys(messages: dict[str, list[tuple[int, bytes]]]) -> Counter[int]:
+    return Counter(
+        zlib.crc32(CompressedImage.FromString(d).data) for _t, d in messages[topics.CAMERA_IMAGE]
+    )
+
+
+def _sample_keys(
+    messages: dict[str, list[tuple[int, bytes]]], block: str
+) -> Counter[tuple[int, float]]:
+    group, name = BLOCK_KEY[block].split(".")
+    keys: Counter[tuple[int, float]] = Counter()
+    for _t, data in messages[topics.log_block_topic(block)]:
+        body = json.loads(data)
+        keys[(body["tick_raw"], round(float(body[group][name]), 3))] += 1
+    return keys
+
+
+def _truth_sample_keys(samples: pd.DataFrame, block: str) -> Counter[tuple[int, float]]:
+    column = BLOCK_KEY[block]
+    rows = samples[samples[column].notna()]
+    ticks = rows["tick"].to_numpy(np.int64) % LOG_TICK_MODULUS
+    return Counter(
+        zip(ticks.tolist(), np.round(rows[column].to_numpy(float), 3).tolist(), strict=True)
+    )
+
+
+def _coverage(truth: Counter[object], got: Counter[object]) -> float:
+    total = sum(truth.values())
+    return sum((truth & got).values()) / total if total else 0.0
+
+
+@pytest.fixture(scope="module")
+def flight(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Emulator, str]:
+    """20 s emulated at time-scale 1, recorded until SIGINT after the emulator stops."""
+    tmp = tmp_path_factory.mktemp("flight")
+    emulator = start_emulator(tmp, "--duration", str(FLIGHT_S), "--seed", "3")
+    recorder = start_recorder(
+        emulator, tmp / "sessions", "--name", "flight", "--meta", "light=dark"
+    )
+    try:
+        emulator.proc.wait(FLIGHT_S + 60)
+        emulator.stop()
+        time.sleep(0.5)
+        recorder.send_signal(signal.SIGINT)
+        out, err = recorder.communicate(timeout=60)
+    finally:
+        for proc in (recorder, emulator.proc):
+            if proc.poll() is None:
+                proc.kill()
+    assert recorder.returncode == 0, err
+    return tmp / "sessions" / "flight.mcap", emulator, out
+
+
+@pytest.mark.slow
+def test_the_file_holds_99_percent_of_what_the_emulator_sent(
+    flight: tuple[Path, Emulator, str],
+) -> None:
+    path, emulator, summary = flight
+    assert path.exists() and not path.with_name("flight.mcap.part").exists()
+    assert "wrote" in summary
+    messages = _messages(path)
+    frames = pd.read_parquet(emulator.truth / "frames.parquet")
+    assert len(frames) >= (FLIGHT_S - 8) * 10
+    truth_images = Counter(frames["jpeg_crc32"].astype(np.int64).tolist())
+    images = _image_keys(messages)
+    assert _coverage(truth_images, images) >= 0.99, (
+        len(frames),
+        len(messages[topics.CAMERA_IMAGE]),
+    )
+    samples = pd.read_parquet(emulator.truth / "samples.parquet")
+    for spec in LOG_BLOCKS:
+        truth = _truth_sample_keys(samples, spec.name)
+        # logging starts once cflib has connected, a few seconds into the flight
+        assert sum(truth.values()) >= (FLIGHT_S - 8) * 1000 // spec.period_ms, spec.name
+        assert _coverage(truth, _sample_keys(messages, spec.name)) >= 0.99, spec.name
+
+
+@pytest.mark.slow
+def test_every_image_decodes_and_names_are_the_contract_s(
+    flight: tuple[Path, Emulator, str],
+) -> None:
+    path, _emulator, _summary = flight
+    for _t, data in _messages(path)[topics.CAMERA_IMAGE]:
+        image = cv2.imdecode(
+            np.frombuffer(CompressedImage.FromString(data).data, np.uint8), cv2.IMREAD_UNCHANGED
+        )
+        assert image is not None and image.shape == (244, 324)
+    with path.open("rb") as stream:
+        reader = make_reader(stream, validate_crcs=True)
+        summary = reader.get_summary()
+        assert summary is not None
+        channels = {
+            c.topic: (
+                summary.schemas[c.schema_id].name,
+                summary.schemas[c.schema_id].encoding,
+                c.message_encoding,
+            )
+            for c in summary.channels.values()
+        }
+        assert channels == EXPECTED_CHANNELS
+        image_schema = next(
+            s for s in summary.schemas.values() if s.name == "foxglove.CompressedImage"
+        )
+        shipped = FileDescriptorProto()
+        CompressedImage.DESCRIPTOR.file.CopyToProto(shipped)
+        assert shipped in FileDescriptorSet.FromString(image_schema.data).file
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    assert metadata["acquisition"]["light"] == "dark"
+    assert metadata["collector"]["radio_uri"].startswith("udp://127.0.0.1:")
+    assert {"acquisition", "collector", "recording_stats"} <= set(metadata)
+
+
+@pytest.mark.slow
+def test_a_second_independent_reader_agrees(
+    flight: tuple[Path, Emulator, str], node_reader: list[str]
+) -> None:
+    path, _emulator, _summary = flight
+    doc = read_with_node(node_reader, path)
+    python_counts = {topic: len(msgs) for topic, msgs in _messages(path).items()}
+    assert doc["streamed"] == python_counts
+    assert doc["viaIndex"] == python_counts
+    channels = {
+        c["topic"]: (c["schemaName"], c["schemaEncoding"], c["messageEncoding"])
+        for c in doc["channels"]
+    }  # type: ignore[attr-defined]
+    assert channels == EXPECTED_CHANNELS
+    assert doc["metadata"]["acquisition"]["light"] == "dark"  # type: ignore[index]
+
+
+@pytest.mark.slow
+def test_inspect_reports_the_rates(flight: tuple[Path, Emulator, str]) -> None:
+    path, _emulator, _summary = flight
+    proc = subprocess.run(
+        [DRONET, "inspect", str(path), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    rates = {t["topic"]: t["rate_hz"] for t in json.loads(proc.stdout)["topics"]}
+    assert 8 <= rates[topics.CAMERA_IMAGE] <= 12
+    assert 90 <= rates["/stm32/range"] <= 110
+
+
+@pytest.mark.slow
+def test_kill_9_then_recover_keeps_everything_older_than_2_s(tmp_path: Path) -> None:
+    seed = int(np.random.SeedSequence().entropy % 2**32)  # random moment, reproducible from the log
+    kill_after_s = float(np.random.default_rng(seed).uniform(3.0, 6.0))
+    emulator = start_emulator(tmp_path, "--seed", "5")
+    recorder = start_recorder(emulator, tmp_path / "sessions", "--name", "killed")
+    part = tmp_path / "sessions" / "killed.mcap.part"
+    try:
+        wait_until_recording(recorder, part)
+        time.sleep(kill_after_s)
+        recorder.send_signal(signal.SIGKILL)
+        killed_wall_ns = time.time_ns()
+        recorder.wait(30)
+        emulator.stop()
+    finally:
+        for proc in (recorder, emulator.proc):
+            if proc.poll() is None:
+                proc.kill()
+    assert part.exists() and not (tmp_path / "sessions" / "killed.mcap").exists()
+    out = tmp_path / "recovered.mcap"
+    proc = subprocess.run(
+        [DRONET, "recover", str(part), "-o", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 3, proc.stdout + proc.stderr  # the unfinished chunk is lost
+    messages = _messages(out)
+    # The emulator's clock started before its ready line: a truth time older than
+    # (kill - ready - 2 s) was sent more than 2 s before the kill.
+    # Truth times count from the reset pulse, boot_ms (100 ms) after the process started.
+    horizon_ns = killed_wall_ns - emulator.started_wall_ns - 2_000_000_000 - 200_000_000
+    frames = pd.read_parquet(emulator.truth / "frames.parquet")
+    old = frames[frames["latch_ns"] < horizon_ns]
+    assert len(old) >= 5, (seed, kill_after_s)  # not vacuous
+    missing = Counter(old["jpeg_crc32"].astype(np.int64).tolist()) - _image_keys(messages)
+    assert not missing, (seed, kill_after_s, len(old))
+    samples = pd.read_parquet(emulator.truth / "samples.parquet")
+    old_samples = samples[samples["true_ns"] < horizon_ns]
+    for spec in LOG_BLOCKS:
+        truth = _truth_sample_keys(old_samples, spec.name)
+        assert _coverage(truth, _sample_keys(messages, spec.name)) == 1.0, (seed, spec.name)
+
+
+@pytest.mark.slow
+def test_sigterm_finishes_the_file_cleanly(tmp_path: Path) -> None:
+    emulator = start_emulator(tmp_path, "--time-scale", "4", "--seed", "2")
+    recorder = start_recorder(emulator, tmp_path / "sessions", "--name", "term")
+    try:
+        wait_until_recording(recorder, tmp_path / "sessions" / "term.mcap.part")
+        time.sleep(2)
+        recorder.send_signal(signal.SIGTERM)
+        _out, err = recorder.communicate(timeout=60)
+        emulator.stop()
+    finally:
+        for proc in (recorder, emulator.proc):
+            if proc.poll() is None:
+                proc.kill()
+    assert recorder.returncode == 0, err
+    path = tmp_path / "sessions" / "term.mcap"
+    assert len(_messages(path)[topics.CAMERA_IMAGE]) > 5
+    report_out = tmp_path / "again.mcap"
+    assert not recover_file(path, report_out).lost_anything  # complete: nothing to salvage
+    assert io.BytesIO(path.read_bytes()).read(8) == b"\x89MCAP0\r\n"
+
+
+@pytest.mark.slow
+def test_faults_order_b_wrap_reboot_drops(tmp_path: Path) -> None:
+    """NINA order B, the 24-bit wrap, an STM32 reboot (epoch), lost packets and frames."""
+    # simulated s: the recorder connects within ~3-8 s on a loaded box, the 24-bit log tick
+    # wraps at 12 s, the STM32 reboots at 15 s, the flight ends at 18 s
+    faults = [
+        "nina_order=B",
+        f"tick_start={LOG_TICK_MODULUS - 12_000 // 15}",
+        "stm32_reboot_s=15",
+        "radio_loss=0.01",
+        "camera_drop=0.05",
+    ]
+    emulator = start_emulator(
+        tmp_path, "--seed", "11", *[a for f in faults for a in ("--fault", f)]
+    )
+    recorder = start_recorder(emulator, tmp_path / "sessions", "--name", "faults")
+    try:
+        wait_until_recording(recorder, tmp_path / "sessions" / "faults.mcap.part")
+        time.sleep(max(0.0, 18 - (time.monotonic() - emulator.started_s)))
+        emulator.stop()
+        time.sleep(0.5)
+        recorder.send_signal(signal.SIGINT)
+        _out, err = recorder.communicate(timeout=60)
+    finally:
+        for proc in (recorder, emulator.proc):
+            if proc.poll() is None:
+                proc.kill()
+    assert recorder.returncode == 0, err
+    path = tmp_path / "sessions" / "faults.mcap"
+    messages = _messages(path)
+    frames = pd.read_parquet(emulator.truth / "frames.parquet")
+    assert (
+        _coverage(Counter(frames["jpeg_crc32"].astype(np.int64).tolist()), _image_keys(messages))
+        >= 0.99
+    )
+    camera = [json.loads(d) for _t, d in messages[topics.CAMERA_FRAME]]
+    assert {f["nina_order"] for f in camera} == {"B"}
+    assert {f["status"] for f in camera} == {"ok"}
+    with path.open("rb") as stream:
+        stats = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}["recording_stats"]
+    assert int(stats["gaps"]) > 0 and int(stats["order_b"]) == len(camera)
+    # the log tick: unwrapped across the wrap, a new epoch after the reboot
+    samples = [json.loads(d) for _t, d in messages["/stm32/range"]]
+    epochs = sorted({s["epoch"] for s in samples})
+    assert epochs == [0, 1], epochs
+    first = [s for s in samples if s["epoch"] == 0]
+    ticks = [s["tick"] for s in first]
+    assert ticks == sorted(ticks) and ticks[-1] > LOG_TICK_MODULUS > ticks[0]
+    assert all(s["tick"] % LOG_TICK_MODULUS == s["tick_raw"] for s in samples)
+    truth = pd.read_parquet(emulator.truth / "samples.parquet")
+    truth_range = truth[truth["range.front"].notna()]
+    assert (
+        _coverage(_truth_sample_keys(truth_range, "range"), _sample_keys(messages, "range")) >= 0.98
+    )
+    logs = [Log.FromString(d).message for _t, d in messages[topics.COLLECTOR_LOG]]
+    assert any(m.startswith("epoch: STM32") for m in logs), logs
