@@ -117,7 +117,8 @@ class CameraClient:
             why = self._pump(sock)
             sock.close()
             self._sock = None
-            for frame in self.decoder.end_of_connection(time.time_ns()):
+            stopping = self._stop.is_set()
+            for frame in self.decoder.end_of_connection(time.time_ns(), deliberate=stopping):
                 self._on_frame(frame)
             if self._stop.is_set():
                 return

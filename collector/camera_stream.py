@@ -36,6 +36,7 @@ from enum import StrEnum
 import cv2
 import numpy as np
 
+from collector.jpeg_check import ScanResult, scan_entropy
 from schemas.wire import JPEG_EOI, JPEG_SOI, TICK_TRAILER_SIZE, NinaOrder
 
 MAX_HEADER_BYTES = 4096  # the GAP8 header is 306 B; anything longer is not a header
@@ -51,7 +52,7 @@ class FrameStatus(StrEnum):
 
     OK = "ok"
     UNDECODABLE = "undecodable"  # structure broken or the JPEG does not decode
-    TRUNCATED = "truncated"  # the stream ended (connection lost) inside the frame
+    TRUNCATED = "truncated"  # connection lost inside it, or a connection began inside it
     PHANTOM_SOI = "phantom_soi"  # reserved: phantom SOIs are skipped and counted, never framed
     DUPLICATE_TICK = "duplicate_tick"  # decodes, but carries the previous frame's tick
 
@@ -92,7 +93,7 @@ class DecoderCounters:
     bytes_in: int = 0
     frames: int = 0  # frames emitted, any status
     ok: int = 0
-    truncated: int = 0
+    truncated: int = 0  # cut by a lost connection, or a fragment starting mid-frame
     undecodable: int = 0
     phantom_soi: int = 0  # FF D8 that does not start a header (a tick trailer)
     duplicate_tick: int = 0
@@ -242,11 +243,18 @@ class StreamDecoder:
         self._compact()
         return frames
 
-    def end_of_connection(self, host_receive_ns: int) -> list[DecodedFrame]:
-        """The connection ended: what was left of a frame is a truncated frame."""
+    def end_of_connection(
+        self, host_receive_ns: int, *, deliberate: bool = False
+    ) -> list[DecodedFrame]:
+        """The connection ended: what was left of a frame is a truncated frame.
+
+        ``deliberate``: we closed it (end of the recording); the partial frame is discarded.
+        """
         frames: list[DecodedFrame] = []
         leftover = len(self._buf) - self._body_start
-        if self._pending is not None or (self._in_body and leftover > 0):
+        if deliberate:
+            self._counts.add("discarded_bytes", max(leftover, 0))
+        elif self._pending is not None or (self._in_body and leftover > 0):
             frames.append(self._make(-1, FrameStatus.TRUNCATED, b"", host_receive_ns, None, False))
             self._counts.add("truncated")
         elif leftover > 0:
@@ -289,6 +297,13 @@ class StreamDecoder:
         )
         if not decodes:
             status = FrameStatus.UNDECODABLE
+        elif headerless:
+            # a connection may begin mid-frame: OpenCV would "decode" the fragment silently
+            scan = scan_entropy(self._header.data, entropy)
+            if scan in (ScanResult.SHORT, ScanResult.INVALID):
+                status, jpeg = FrameStatus.TRUNCATED, b""
+            elif scan is ScanResult.EXTRA:
+                status = FrameStatus.UNDECODABLE
         self._counts.add(status.value)
         return [self._make(tick, status, jpeg, host_ns, order, headerless)]
 

@@ -188,3 +188,36 @@ def test_any_split_of_the_stream_gives_the_same_frames(
         tick.to_bytes(8, "little")[i : i + 2] == b"\xff\xd8" for tick in ticks for i in range(7)
     )
     assert decoder.counters.phantom_soi == phantoms
+
+
+def test_a_connection_that_begins_mid_frame_gives_a_truncated_first_frame() -> None:
+    rng = np.random.default_rng(9)
+    jpegs = [random_jpeg(rng) for _ in range(3)]
+    stream = b"".join(stream_writes(jpegs, [10, 17, 24], NinaOrder.A))
+    first_len = len(jpegs[0]) + 8  # roughly where frame 1 begins
+    frames, decoder = decode_all([stream[first_len // 2 :]], validate=True)
+    assert [(f.tick, f.status) for f in frames] == [
+        (10, FrameStatus.TRUNCATED),  # its tick survives; its image does not
+        (17, FrameStatus.OK),
+        (24, FrameStatus.OK),
+    ]
+    assert frames[0].jpeg == b"" and frames[1].jpeg == jpegs[1]
+    assert decoder.counters.truncated == 1
+
+
+def test_the_boot_frame_without_header_is_complete() -> None:
+    rng = np.random.default_rng(10)
+    jpegs = [random_jpeg(rng) for _ in range(2)]
+    frames, _ = decode_all(stream_writes(jpegs, [3, 9], NinaOrder.B), validate=True)
+    assert [(f.status, f.headerless) for f in frames] == [
+        (FrameStatus.OK, True),
+        (FrameStatus.OK, False),
+    ]
+    assert [f.jpeg for f in frames] == jpegs
+
+
+def test_a_deliberate_close_discards_the_partial_frame() -> None:
+    decoder = StreamDecoder(always_decodes)
+    decoder.feed(HDR + E0 + FOOTER + E1 + TS42 + HDR + E0, 5)
+    assert decoder.end_of_connection(6, deliberate=True) == []
+    assert decoder.counters.truncated == 0 and decoder.counters.discarded_bytes == len(E0)
