@@ -35,6 +35,7 @@ class FrameEvent:
     epoch: int  # camera clock epoch
     host_receive_ns: int
     status: str  # dronet.CameraFrame.status ("ok", ...)
+    jpeg: bytes = b""  # the JPEG as written on /camera/image; empty when not decodable
 
 
 @dataclass(frozen=True, slots=True)

@@ -211,7 +211,11 @@ class RecordingSession:
             publish_time_ns=t_dev,
         )
         self.frames += 1
-        if frame.jpeg and frame.status not in (FrameStatus.UNDECODABLE, FrameStatus.TRUNCATED):
+        wrote_image = bool(frame.jpeg) and frame.status not in (
+            FrameStatus.UNDECODABLE,
+            FrameStatus.TRUNCATED,
+        )
+        if wrote_image:
             self.sink.write(
                 topics.CAMERA_IMAGE,
                 messages.compressed_image(frame.jpeg, t_host),
@@ -221,7 +225,8 @@ class RecordingSession:
             self.images += 1
         self._frame_anomalies(frame)
         if self.matcher is not None:
-            event = FrameEvent(frame.seq, frame.tick, frame.epoch, t_host, frame.status.value)
+            jpeg = frame.jpeg if wrote_image else b""
+            event = FrameEvent(frame.seq, frame.tick, frame.epoch, t_host, frame.status.value, jpeg)
             self.write_matches(self.matcher.add_frame(event))
 
     def _frame_anomalies(self, frame: DecodedFrame) -> None:
