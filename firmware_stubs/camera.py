@@ -1,7 +1,7 @@
 """Pure. The Himax HM01B0 camera of the AI-deck: 324×244 8-bit grayscale, rendered by ray casting.
 
 One horizontal ray per image column (80° horizontal field of view, f = 193 px, optical axis
-level with the horizon, so the centre row looks exactly where the front ToF looks); the three
+level with the horizon, so the centre row looks exactly where the front ToF looks); the two
 nearest surfaces per column are painted far to near over the floor / ceiling / sky, so boxes
 and people in front of walls occlude them and walls show above shorter things.
 
@@ -29,7 +29,7 @@ HFOV_RAD = np.radians(80.0)
 FOCAL_PX = (IMAGE_WIDTH / 2) / np.tan(HFOV_RAD / 2)
 CX = (IMAGE_WIDTH - 1) / 2
 CY = (IMAGE_HEIGHT - 1) / 2
-LAYERS = 3
+LAYERS = 2
 AE_TARGET = 0.40  # mean of the linear image the auto exposure aims for
 AE_RATE = 0.35  # fraction of the log error corrected per frame (the lag)
 BASE_EXPOSURE_NS = 8_000_000  # gain 1.0 = 8 ms at analog gain 1

@@ -8,6 +8,7 @@ part is asked (e.g. how many log blocks a client starts) never changes what anot
 
 from __future__ import annotations
 
+import math
 import zlib
 from dataclasses import dataclass
 
@@ -70,6 +71,7 @@ class Drone:
             ),
             self.streams.clock,
         )
+        self._last_values: tuple[int, dict[str, float]] | None = None
         if faults.stm32_reboot_s >= 0:
             reboot_ns = int(faults.stm32_reboot_s * 1e9)
             self.clock.stm32_reboot(reboot_ns, reboot_ns + faults.stm32_resync_ms * 1_000_000)
@@ -84,13 +86,15 @@ class Drone:
 
     def log_values(self, t_ns: int) -> dict[str, float]:
         """Every log TOC variable at ``t_ns`` (the STM32's view: held ToF, estimated state)."""
+        if self._last_values is not None and self._last_values[0] == t_ns:
+            return self._last_values[1]  # blocks due at the same time share one sample
         s = self.flight.state_at(t_ns)
         tof = self.tof.reading_at(t_ns)
-        yaw_deg = float(np.degrees(s.yaw_rad))
-        return {
+        yaw_deg = math.degrees(s.yaw_rad)
+        values = {
             "range.front": tof.range_mm,
             "mRange.rangeStatusFront": tof.status,
-            "controller.yawRate": float(np.degrees(s.yaw_rate_rps)),
+            "controller.yawRate": math.degrees(s.yaw_rate_rps),
             "ctrltarget.yaw": s.yaw_rate_cmd_dps,
             "stateEstimateZ.rateYaw": s.yaw_rate_rps * 1000.0,
             "stateEstimate.x": s.x_m,
@@ -103,6 +107,8 @@ class Drone:
             "stabilizer.yaw": yaw_deg,
             "stabilizer.thrust": s.thrust,
         }
+        self._last_values = (t_ns, values)
+        return values
 
     def stm32_tick(self, t_ns: int) -> int:
         return self.clock.stm32_tick_at(t_ns)

@@ -15,6 +15,7 @@ the start. Everything is deterministic from the floor plan and the ``rng``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import IntEnum
 
@@ -47,7 +48,7 @@ MIN_CLEARANCE_M = 0.1  # the drone's radius with props
 
 def apply_dead_zone(axis: float) -> float:
     """Gamepad axis after dead zone and 8-bit quantisation: ``apply_dead_zone(0.1) == 0.0``."""
-    axis = float(np.clip(axis, -1.0, 1.0))
+    axis = min(1.0, max(-1.0, float(axis)))
     if abs(axis) < DEAD_ZONE:
         return 0.0
     scaled = np.sign(axis) * (abs(axis) - DEAD_ZONE) / (1.0 - DEAD_ZONE)
@@ -55,7 +56,7 @@ def apply_dead_zone(axis: float) -> float:
 
 
 def _wrap(angle: float) -> float:
-    return float((angle + np.pi) % (2 * np.pi) - np.pi)
+    return (float(angle) + math.pi) % (2 * math.pi) - math.pi
 
 
 @dataclass(frozen=True, slots=True)
@@ -106,13 +107,14 @@ def racing_line(plan: FloorPlan, *, reverse: bool) -> tuple[FloatArray, list[Pla
             target = o.lateral_m + o.half_width_m + room_left / 2
         else:
             target = o.lateral_m - o.half_width_m - room_right / 2
-        # ease in over 2.2 m before the obstacle, hold, ease out 1.2 m after it
-        before, after = 2.2, 1.2
+        # ease in from 1.1 m before the obstacle (over 0.8 m), hold, ease out 1.2 m after it:
+        # the pilot swerves late, so obstacles are often < 2 m ahead (collision label 1)
+        before, after = 1.1, 1.2
         if o.stop_here:
             before = 0.2  # swing out only after the stop
         w = np.clip(np.minimum((s - (o.s_m - before)) / 0.3, ((o.s_m + after) - s) / 1.0), 0, 1)
         if not o.stop_here:
-            w = np.clip(np.minimum((s - (o.s_m - before)) / 1.2, ((o.s_m + after) - s) / 1.0), 0, 1)
+            w = np.clip(np.minimum((s - (o.s_m - before)) / 0.8, ((o.s_m + after) - s) / 1.0), 0, 1)
         w = 0.5 - 0.5 * np.cos(np.pi * w)
         if o.stop_here:
             # approach facing the obstacle, so the pilot stands still in front of it
@@ -184,13 +186,13 @@ class Flight:
                 self._surfaces = self.plan.world.surfaces_at(t_ns)
             self._pilot(t_ns)
         dt = STEP_NS * 1e-9
-        w_cmd = np.radians(self._stick * YAW_RATE_FULL_STICK_DPS)
+        w_cmd = math.radians(self._stick * YAW_RATE_FULL_STICK_DPS)
         accel = (self._v_cmd - self._v) / TAU_SPEED_S
         self._v += accel * dt
         self._w += (w_cmd - self._w) * dt / TAU_YAW_S
         self._yaw = _wrap(self._yaw + self._w * dt)
-        nx = self._x + self._v * np.cos(self._yaw) * dt
-        ny = self._y + self._v * np.sin(self._yaw) * dt
+        nx = self._x + self._v * math.cos(self._yaw) * dt
+        ny = self._y + self._v * math.sin(self._yaw) * dt
         if self._v == 0.0 or clearance_m(self._surfaces, nx, ny) > MIN_CLEARANCE_M:
             self._x, self._y = float(nx), float(ny)
         else:  # would touch something: the drone stalls there (the pilot will steer off)
@@ -206,8 +208,8 @@ class Flight:
                 speed_mps=self._v,
                 yaw_rate_rps=self._w,
                 stick=self._stick,
-                roll_deg=float(np.degrees(np.arctan(self._v * self._w / 9.81))),
-                pitch_deg=float(np.degrees(np.arctan(accel / 9.81))) + 4.0 * self._v,
+                roll_deg=math.degrees(math.atan(self._v * self._w / 9.81)),
+                pitch_deg=math.degrees(math.atan(accel / 9.81)) + 4.0 * self._v,
                 thrust=36_000.0 + 1_500.0 * abs(self._v) + float(self._rng.normal(0, 150)),
                 vbat_v=4.15 - 0.0012 * (t_ns * 1e-9) + float(self._rng.normal(0, 0.004)),
             )

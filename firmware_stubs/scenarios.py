@@ -26,7 +26,7 @@ from firmware_stubs.world import (
 )
 from schemas.acquisition import Behaviour, Characteristics, Light, Obstacles, PathKind, Scenario
 
-LIGHT_LEVELS = {Light.DARK: 0.07, Light.NORMAL: 1.0, Light.BRIGHT: 4.0, Light.MIXED: 1.0}
+LIGHT_LEVELS = {Light.DARK: 0.025, Light.NORMAL: 1.0, Light.BRIGHT: 4.0, Light.MIXED: 1.0}
 
 
 @dataclass(frozen=True, slots=True)

@@ -53,7 +53,7 @@ def measure(true_m: float, rng: np.random.Generator) -> tuple[int, int]:
         status = RANGE_STATUS_SIGMA_FAIL
         sigma *= 6.0
     value = true_mm + rng.normal(0.0, sigma)
-    return int(np.clip(round(value), 0, RANGE_MAX_MM)), status
+    return min(RANGE_MAX_MM, max(0, round(value))), status
 
 
 class Tof:

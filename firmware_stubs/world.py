@@ -188,7 +188,7 @@ def cast_rays(
     """Intersect rays from one origin with every surface footprint (vectorised, rays x surfaces).
 
     Solves ``o + t·d = p + u·e`` for each ray/segment pair; keeps ``t > 0, 0 <= u <= 1`` and
-    returns the ``k`` smallest ``t`` per ray, sorted.
+    returns the ``k`` smallest ``t`` per ray, sorted. The back sides of boxes are culled.
     """
     n_rays = angles_rad.shape[0]
     if len(surfaces) == 0:
@@ -209,6 +209,10 @@ def cast_rays(
         t = (qx * ey - qy * ex) / denom
         u = (qx * dy - qy * dx) / denom
     valid = (np.abs(denom) > 1e-12) & (t > 1e-6) & (u >= 0.0) & (u <= 1.0)
+    # boxes are wound counter-clockwise: a ray sees a side's front iff d·n < 0, i.e. denom < 0;
+    # their back sides can never be seen, so they do not use up one of the k hits. Walls are
+    # two-sided.
+    valid &= (surfaces.kind == SurfaceKind.WALL)[None, :] | (denom < 0)
     dist = np.where(valid, t, NO_HIT_M)
     k_eff = min(k, dist.shape[1])
     if k_eff < dist.shape[1]:

@@ -12,7 +12,10 @@ from __future__ import annotations
 import socket
 import struct
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
+
+import numpy as np
 
 HEADER_MAGIC = b"\xff\xd8\xff\xdb"
 EOI = b"\xff\xd9"
@@ -71,3 +74,12 @@ def receive_frames(
                 del buf[:nxt]
                 start = 0
     return frames
+
+
+def robust_rate(ticks: Sequence[int], host_ns: Sequence[int]) -> float:
+    """Ticks per host second: the median slope over pairs half the record apart (one late
+    delivery on a busy machine moves a least-squares fit; it barely moves this)."""
+    t = np.asarray(ticks, dtype=np.float64)
+    h = np.asarray(host_ns, dtype=np.float64) * 1e-9
+    half = len(t) // 2
+    return float(np.median((t[half:] - t[: len(t) - half]) / (h[half:] - h[: len(t) - half])))

@@ -13,6 +13,7 @@ import pytest
 
 from schemas.wire import LOG_BLOCKS, LOG_TICK_MODULUS
 from tests.firmware_stubs.conftest import RunningEmulator
+from tests.firmware_stubs.stream_client import robust_rate
 
 pytestmark = pytest.mark.slow
 
@@ -81,11 +82,8 @@ def test_cflib_connects_and_two_100hz_blocks_match_the_truth(
             for name, value in values.items():
                 assert value == pytest.approx(row[name], rel=1e-6, abs=1e-6), (lc.name, i, name)
         # ticks advance at the clock model's rate (15 ms · (1 + 80 ppm) + 40 µs) ± 1 %
-        ticks = np.array([ts for ts, _, _ in got], dtype=np.float64)
-        host_s = np.array([h for _, _, h in got], dtype=np.float64) * 1e-9
-        slope = np.polyfit(host_s, ticks, 1)[0]
-        expected = 1e9 / (15e6 * (1 + 80e-6) + 40e3)
-        assert slope == pytest.approx(expected, rel=0.01)
+        rate = robust_rate([ts for ts, _, _ in got], [h for _, _, h in got])
+        assert rate == pytest.approx(1e9 / (15e6 * (1 + 80e-6) + 40e3), rel=0.01)
     # the pose moves: the world is not static
     state = truth[truth["block"] == configs[1].id]
     assert np.ptp(state["stateEstimate.x"]) > 0.5

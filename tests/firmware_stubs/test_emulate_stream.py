@@ -11,7 +11,7 @@ import pandas as pd
 import pytest
 
 from tests.firmware_stubs.conftest import RunningEmulator
-from tests.firmware_stubs.stream_client import receive_frames
+from tests.firmware_stubs.stream_client import receive_frames, robust_rate
 
 pytestmark = pytest.mark.slow
 MEAN_TICK_S = (15e6 * (1 + 80e-6) + 40e3) * 1e-9
@@ -45,11 +45,8 @@ def test_ticks_run_k_times_faster_at_time_scale_k(
     emu = emulator_factory("--time-scale", "3")
     frames = receive_frames(emu.camera_port, "A", seconds=3.0)
     assert emu.stop() == 0
-    ticks = np.array([f.tick for f in frames], dtype=np.float64)
-    host_s = np.array([f.host_ns for f in frames], dtype=np.float64) * 1e-9
-    slope = np.polyfit(host_s, ticks, 1)[0]
-    # frame arrival jitters by a few ms against 15 s of simulated ticks: 2 % is generous
-    assert slope == pytest.approx(3.0 / MEAN_TICK_S, rel=0.02)
+    rate = robust_rate([f.tick for f in frames], [f.host_ns for f in frames])
+    assert rate == pytest.approx(3.0 / MEAN_TICK_S, rel=0.01)
 
 
 def test_same_scenario_and_seed_give_byte_identical_frames(
