@@ -12,7 +12,7 @@ from typing import Annotated, Any
 import typer
 import typer.core
 
-from collector import __version__, recording_cli, sync_cli
+from collector import __version__, demo_cli, recording_cli, sync_cli
 from firmware_stubs import cli as firmware_cli
 from labeling import browse_cli
 from labeling import cli as labeling_cli
@@ -48,6 +48,7 @@ for sub_app in (
     labeling_cli.app,
     browse_cli.app,
     sync_cli.app,
+    demo_cli.app,
 ):
     app.add_typer(sub_app)
 

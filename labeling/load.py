@@ -172,7 +172,7 @@ def load_acquisition(path: Path, *, with_states: bool = False) -> Acquisition:
             wanted = [topics.CAMERA_FRAME, topics.SYNC_MATCH]
             if with_states:
                 wanted += _block_topics(summary)
-            for _, channel, message in reader.iter_messages(topics=wanted):
+            for _, channel, message in reader.iter_messages(topics=wanted, log_time_order=False):
                 doc = json.loads(message.data)
                 if channel.topic == topics.CAMERA_FRAME:
                     camera[int(doc["seq"])] = doc
@@ -265,7 +265,8 @@ def _jpeg(data: bytes, path: Path) -> bytes:
 
 
 def iter_jpegs(path: Path, host_receive_ns: Mapping[int, int]) -> Iterator[tuple[int, bytes]]:
-    """Stream ``(frame_seq, jpeg)`` for the frames asked for, in log order, one at a time.
+    """Stream ``(frame_seq, jpeg)`` for the frames asked for, one at a time, in file order (the
+    recorder writes in arrival order; chunks are not re-sorted by log_time, which is slow).
 
     ``host_receive_ns`` maps frame_seq -> log_time (the frame table's column); an image whose
     log_time is not asked for is skipped without decoding its protobuf.
@@ -274,7 +275,9 @@ def iter_jpegs(path: Path, host_receive_ns: Mapping[int, int]) -> Iterator[tuple
     with path.open("rb") as stream:
         reader, _ = _open_reader(stream, path)
         try:
-            for _, _, message in reader.iter_messages(topics=[topics.CAMERA_IMAGE]):
+            for _, _, message in reader.iter_messages(
+                topics=[topics.CAMERA_IMAGE], log_time_order=False
+            ):
                 seq = seq_of.get(message.log_time)
                 if seq is not None:
                     yield seq, _jpeg(message.data, path)
@@ -342,7 +345,9 @@ def load_state_log(path: Path) -> pd.DataFrame:
     with path.open("rb") as stream:
         reader, summary = _open_reader(stream, path)
         try:
-            for _, channel, message in reader.iter_messages(topics=_block_topics(summary)):
+            for _, channel, message in reader.iter_messages(
+                topics=_block_topics(summary), log_time_order=False
+            ):
                 blocks.setdefault(channel.topic, []).append(_state_row(json.loads(message.data)))
         except (McapError, struct.error, ValueError, EOFError, KeyError, TypeError) as err:
             raise DatasetError(

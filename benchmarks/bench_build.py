@@ -1,0 +1,86 @@
+"""Throughput of `dronet-collect build` (frames/s) against a cv2 decode+encode bound.
+
+Input: 8 contract acquisitions of 250 frames (tests/fixtures/mcap_factory: real JPEGs, 100 Hz
+log blocks, every channel). The build runs with 1 and with 2 worker processes (default config:
+label, balance, split, one augmented copy per training frame, Parquet + manifest + card). The
+bound, in the same process: for every original frame in memory, cv2.imdecode + cv2.imencode of a
+200x200 crop, i.e. the image work alone that an augmenting build cannot avoid, with no MCAP
+reading, labelling or Parquet writing.
+
+    .venv/bin/python benchmarks/bench_build.py
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from labeling.build import build_dataset  # noqa: E402
+from labeling.config import BuildConfig  # noqa: E402
+from labeling.load import iter_jpegs, load_acquisition  # noqa: E402
+from tests.fixtures.mcap_factory import write_session  # noqa: E402
+
+N_ACQUISITIONS = 8
+N_FRAMES = 250
+
+
+def bound_fps(sessions: Path) -> tuple[float, int]:
+    jpegs: list[bytes] = []
+    for path in sorted(sessions.glob("*.mcap")):
+        acq = load_acquisition(path)
+        log_times = dict(zip(acq.frames["frame_seq"], acq.frames["host_receive_ns"], strict=True))
+        jpegs += [jpeg for _, jpeg in iter_jpegs(path, log_times)]
+    start = time.perf_counter_ns()
+    for jpeg in jpegs:
+        image = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE)
+        ok, _ = cv2.imencode(".jpg", np.ascontiguousarray(image[44:244, 62:262]))
+        assert ok
+    seconds = (time.perf_counter_ns() - start) / 1e9
+    return len(jpegs) / seconds, len(jpegs)
+
+
+def main() -> None:
+    cv2.setNumThreads(1)
+    with tempfile.TemporaryDirectory() as tmp:
+        sessions = Path(tmp) / "sessions"
+        write_session(sessions, N_ACQUISITIONS, n_frames=N_FRAMES)
+        n_in = N_ACQUISITIONS * N_FRAMES
+        size_mb = sum(p.stat().st_size for p in sessions.glob("*.mcap")) / 1e6
+        rows = []
+        for workers in (1, 2):
+            out = Path(tmp) / f"ds{workers}"
+            start = time.perf_counter_ns()
+            outcome = build_dataset(
+                sessions, out, BuildConfig(), workers=workers, show_progress=False
+            )
+            seconds = (time.perf_counter_ns() - start) / 1e9
+            n_rows = len(outcome.rows)
+            rows.append((f"build, {workers} worker(s)", n_in / seconds, n_rows / seconds, seconds))
+            shutil.rmtree(out)
+        fps, n = bound_fps(sessions)
+        rows.append(("bound: cv2 imdecode+imencode only, 1 core", fps, float("nan"), n / fps))
+    print(
+        f"input: {N_ACQUISITIONS} acquisitions x {N_FRAMES} frames = {n_in} frames, "
+        f"{size_mb:.1f} MB MCAP; {os.cpu_count()} cores"
+    )
+    print(f"{'':46s} {'frames in/s':>12s} {'rows out/s':>11s} {'seconds':>8s}")
+    for name, fps_in, rows_out, seconds in rows:
+        print(f"{name:46s} {fps_in:12.0f} {rows_out:11.0f} {seconds:8.2f}")
+    print(
+        f"build (2 workers) reaches {rows[1][1] / rows[2][1]:.0%} of the single-core decode+encode "
+        "bound (the rest: MCAP parsing, labelling, Parquet, process start-up)"
+    )
+
+
+if __name__ == "__main__":
+    main()
