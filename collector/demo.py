@@ -38,8 +38,10 @@ from collector.errors import RecordingError
 from firmware_stubs.scenarios import SCENARIOS
 from labeling.build import BuildOutcome, build_dataset
 from labeling.config import BuildConfig
+from labeling.load import load_acquisition
 from labeling.pulp_dronet import export_pulp_dronet
 from labeling.summary import print_build_summary
+from schemas.wire import NOMINAL_FPS
 
 READY_PREFIX = "emulator ready "
 MARKER = ".dronet-collect-demo"  # marks a directory the demo may replace
@@ -67,8 +69,8 @@ class DemoError(RecordingError):
 class DemoSettings:
     out: Path
     n_acquisitions: int = 6
-    duration_s: float = 40.0  # simulated seconds recorded per acquisition
-    time_scale: float = 4.0
+    duration_s: float = 30.0  # simulated seconds recorded per acquisition (300 frames)
+    time_scale: float = 2.0  # 2x: two flights at a time still leave the recorders CPU
     parallel: int = 2  # flights emulated and recorded at the same time
     seed: int = 0
     workers: int = 2  # build processes
@@ -164,52 +166,69 @@ def _stop(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> int:
         return proc.wait(10)
 
 
-def fly(flight: Flight, settings: DemoSettings, root: Path) -> FlightResult:
-    """Emulate and record one acquisition through the real sockets."""
+_STARTUP = threading.Lock()  # one flight connects at a time: starts are the CPU-heavy part
+SETTLE_S = 1.0  # after the recording file appears, before the next flight may start
+MIN_FRAME_SHARE = 0.5  # fewer frames than this share of duration x fps: fly it again
+
+
+def _record_args(
+    flight: Flight, settings: DemoSettings, radio: str, camera: str, sessions: Path
+) -> list[str]:
+    spec = SCENARIOS[flight.scenario]
+    chars = spec.characteristics.to_metadata()
+    meta = [f"{k}={v}" for k, v in chars.items() if v and k != "date"]
+    meta += [f"emulator.scenario={flight.scenario}", f"emulator.seed={flight.seed}"]
+    meta += [f"emulator.time_scale={settings.time_scale:g}"]
+    return [
+        *_command(),
+        "record",
+        "--radio",
+        radio,
+        "--camera",
+        camera,
+        "--out",
+        str(sessions),
+        "--name",
+        flight.acquisition_id,
+        "--duration",
+        f"{settings.duration_s / settings.time_scale:g}",
+        "--connect-timeout",
+        "30",
+        *(arg for m in meta for arg in ("--meta", m)),
+    ]
+
+
+def _fly_once(flight: Flight, settings: DemoSettings, root: Path) -> FlightResult:
     sessions, logs = root / "sessions", root / "logs"
     truth = root / "truth" / flight.acquisition_id
+    shutil.rmtree(truth, ignore_errors=True)
     started = time.monotonic()
-    emulator, radio, camera = _start_emulator(flight, settings, truth, logs)
+    log_path = logs / f"{flight.acquisition_id}.recorder.log"
+    part = sessions / f"{flight.acquisition_id}.mcap.part"
+    with _STARTUP:
+        emulator, radio, camera = _start_emulator(flight, settings, truth, logs)
+        log = log_path.open("w")
+        env = {**os.environ, "COLUMNS": "120"}
+        args = _record_args(flight, settings, radio, camera, sessions)
+        recorder = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, text=True, env=env)
+        deadline = time.monotonic() + START_TIMEOUT_S
+        while not part.exists() and recorder.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(SETTLE_S)
     try:
-        spec = SCENARIOS[flight.scenario]
-        chars = spec.characteristics.to_metadata()
-        meta = [f"{k}={v}" for k, v in chars.items() if v and k != "date"]
-        meta += [f"emulator.scenario={flight.scenario}", f"emulator.seed={flight.seed}"]
-        meta += [f"emulator.time_scale={settings.time_scale:g}"]
-        record = [
-            *_command(),
-            "record",
-            "--radio",
-            radio,
-            "--camera",
-            camera,
-            "--out",
-            str(sessions),
-            "--name",
-            flight.acquisition_id,
-            "--duration",
-            f"{settings.duration_s / settings.time_scale:g}",
-            "--connect-timeout",
-            "30",
-            *(arg for m in meta for arg in ("--meta", m)),
-        ]
-        log_path = logs / f"{flight.acquisition_id}.recorder.log"
-        with log_path.open("w") as log:
-            env = {**os.environ, "COLUMNS": "120"}
-            result = subprocess.run(
-                record, stdout=subprocess.PIPE, stderr=log, text=True, env=env, check=False
-            )
-            log.write(result.stdout)
-        if result.returncode != 0:
-            raise DemoError(
-                f"recording {flight.acquisition_id!r} failed (exit {result.returncode}); see "
-                f"{str(log_path)!r}"
-            )
+        code = recorder.wait(settings.duration_s / settings.time_scale + START_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        code = _stop(recorder)
     finally:
-        code = _stop(emulator)
+        log.close()
+        emulator_code = _stop(emulator)
     if code != 0:
-        raise DemoError(f"the emulator for {flight.acquisition_id!r} exited with {code}")
-    lines = result.stdout.strip().splitlines()
+        raise DemoError(
+            f"recording {flight.acquisition_id!r} failed (exit {code}); see {str(log_path)!r}"
+        )
+    if emulator_code != 0:
+        raise DemoError(f"the emulator for {flight.acquisition_id!r} exited with {emulator_code}")
+    lines = log_path.read_text().replace("\r", "\n").strip().splitlines()
     return FlightResult(
         flight,
         sessions / f"{flight.acquisition_id}.mcap",
@@ -217,6 +236,20 @@ def fly(flight: Flight, settings: DemoSettings, root: Path) -> FlightResult:
         time.monotonic() - started,
         lines[-1] if lines else "",
     )
+
+
+def fly(flight: Flight, settings: DemoSettings, root: Path) -> FlightResult:
+    """Emulate and record one acquisition through the real sockets; fly it once more when the
+    recording came out short (a link lost on a machine too busy to serve it)."""
+    expected = settings.duration_s * NOMINAL_FPS
+    result = _fly_once(flight, settings, root)
+    if len(load_acquisition(result.recording).frames) < MIN_FRAME_SHARE * expected:
+        (root / "logs" / f"{flight.acquisition_id}.recorder.log").rename(
+            root / "logs" / f"{flight.acquisition_id}.recorder.short.log"
+        )
+        result.recording.unlink()
+        result = _fly_once(flight, settings, root)
+    return result
 
 
 def collision_agreement(outcome: BuildOutcome, results: Sequence[FlightResult]) -> pd.DataFrame:

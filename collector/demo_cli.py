@@ -17,7 +17,7 @@ def demo(
         Path, typer.Option("--out", "-o", help="Output folder (replaced if a demo's).")
     ] = Path("demo-output"),
     acquisitions: Annotated[int, typer.Option(min=1, help="Emulated flights to record.")] = 6,
-    duration: Annotated[float, typer.Option(min=1.0, help="Simulated seconds per flight.")] = 40.0,
+    duration: Annotated[float, typer.Option(min=1.0, help="Simulated seconds per flight.")] = 30.0,
     time_scale: Annotated[
         float, typer.Option(min=0.1, help="Simulated time runs K x faster.")
     ] = 4.0,
