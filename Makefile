@@ -6,7 +6,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: test check bench system-deps clean
+.PHONY: test check bench demo system-deps clean
 
 ## test: install everything a fresh machine lacks, then run every gate
 test: system-deps $(STAMP)
@@ -19,6 +19,10 @@ test: system-deps $(STAMP)
 check: $(STAMP)
 	$(BIN)/ruff check . && $(BIN)/ruff format --check . && $(BIN)/mypy && $(BIN)/lint-imports
 	$(BIN)/pytest -m "not slow" -q
+
+## demo: the main job with no drone: emulate + record 6 flights, build the dataset (~2 min)
+demo: $(STAMP)
+	$(BIN)/dronet-collect demo --out demo-output
 
 ## bench: run every benchmark one after the other and regenerate docs/benchmarks.md
 bench: $(STAMP)

@@ -251,7 +251,9 @@ def write_acquisition(
     finally:
         parts.close()
     rows = pd.DataFrame(labels, columns=["split", "yaw_rate", "collision", "augmented"])
-    rows = rows.astype({"split": str, "yaw_rate": np.float64, "collision": np.int8, "augmented": bool})
+    rows = rows.astype(
+        {"split": str, "yaw_rate": np.float64, "collision": np.int8, "augmented": bool}
+    )
     rows["label_bin"] = label_bins(
         rows["yaw_rate"].to_numpy(dtype=np.float64), rows["collision"].to_numpy(dtype=np.int8)
     )
