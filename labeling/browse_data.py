@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
 
+import cv2
 import numpy as np
 import pyarrow as pa
 import pyarrow.compute as pc
@@ -23,6 +24,7 @@ import pyarrow.dataset as pads
 from numpy.typing import NDArray
 
 from labeling.browse_state import SequenceInfo, SequenceTrack
+from labeling.browse_state import timeline as bs_timeline
 from labeling.config import BuildConfig
 from labeling.errors import BrowseError, DatasetError
 from labeling.labels import YAW_SOURCE_COLUMNS, collision_labels, yaw_rate_labels
@@ -30,6 +32,7 @@ from labeling.load import Acquisition, iter_jpegs, load_recordings, overrides_pa
 from schemas.acquisition import Characteristics
 from schemas.errors import ConfigError
 from schemas.overrides import OVERRIDES_SUFFIX, Overrides, dump_overrides, parse_overrides
+from schemas.wire import IMAGE_HEIGHT, IMAGE_WIDTH
 
 MCAP_SUFFIX = ".mcap"
 MANIFEST_FILE = "manifest.json"
@@ -149,19 +152,10 @@ class RecordingsSource:
 
     @staticmethod
     def _read(acquisition: Acquisition, config: BuildConfig) -> _Loaded:
-        frames = acquisition.frames.sort_values("t_exposure_ns", kind="stable")
+        # Arrival order (= frame_seq): the order the frames were recorded in, across epochs.
+        frames = acquisition.frames.sort_values(["host_receive_ns", "frame_seq"], kind="stable")
         seqs = frames["frame_seq"].to_numpy(dtype=np.int64)
-        wanted = dict(zip(seqs.tolist(), frames["host_receive_ns"].tolist(), strict=True))
-        try:
-            by_seq = dict(iter_jpegs(acquisition.path, wanted))
-        except DatasetError as err:
-            raise BrowseError(str(err)) from err
-        missing = [seq for seq in seqs.tolist() if seq not in by_seq]
-        if missing:
-            raise BrowseError(
-                f"recording {str(acquisition.path)!r} lacks the images of frames "
-                f"{missing[:5]!r}; salvage it with `dronet-collect recover`"
-            )
+        images = _jpegs_in_order(acquisition.path, seqs, frames["host_receive_ns"].to_numpy())
         range_status: NDArray[np.int64] = np.asarray(
             frames["range_status"].astype("Int64").fillna(-1).to_numpy(np.int64), dtype=np.int64
         )
@@ -180,6 +174,7 @@ class RecordingsSource:
             acquisition_id=acquisition.acquisition_id,
             frame_seq=seqs,
             t_exposure_ns=frames["t_exposure_ns"].to_numpy(np.int64),
+            timeline_ns=bs_timeline(frames["host_receive_ns"].to_numpy(np.int64)),
             range_mm=range_mm,
             range_status=range_status,
             yaw_rate=yaw_rate_labels(yaw_dps, config.yaw),
@@ -190,7 +185,38 @@ class RecordingsSource:
             z_m=frames["z_m"].to_numpy(np.float64),
             yaw_deg=frames["yaw_deg"].to_numpy(np.float64),
         )
-        return _Loaded(track, tuple(by_seq[seq] for seq in seqs.tolist()))
+        return _Loaded(track, images)
+
+
+def _jpegs_in_order(
+    path: Path, seqs: NDArray[np.int64], host_receive_ns: NDArray[np.int64]
+) -> tuple[bytes, ...]:
+    """The JPEG of every frame, in the given (arrival) order.
+
+    ``iter_jpegs`` keys images by ``log_time``; two frames received in one ``recv`` can share
+    it (seen in emulator recordings), so images are paired with frames by position among equal
+    times (both are written in arrival order). A frame without an image shows a placeholder.
+    """
+    wanted = dict(zip(seqs.tolist(), host_receive_ns.tolist(), strict=True))
+    try:
+        received = [jpeg for _seq, jpeg in iter_jpegs(path, wanted)]
+    except DatasetError as err:
+        raise BrowseError(str(err)) from err
+    if len(received) == len(seqs):
+        return tuple(received)
+    by_seq = dict(iter_jpegs(path, wanted))
+    return tuple(by_seq.get(seq, MISSING_IMAGE_JPEG) for seq in seqs.tolist())
+
+
+def _placeholder_jpeg() -> bytes:
+    image = np.full((IMAGE_HEIGHT, IMAGE_WIDTH), 90, dtype=np.uint8)
+    cv2.putText(image, "no image recorded", (40, 128), cv2.FONT_HERSHEY_SIMPLEX, 0.8, 255, 2)
+    ok, data = cv2.imencode(".jpg", image)
+    assert ok  # encoding a fixed uint8 array cannot fail
+    return bytes(data.tobytes())
+
+
+MISSING_IMAGE_JPEG = _placeholder_jpeg()
 
 
 # ---------------------------------------------------------------------------- dataset
@@ -282,8 +308,8 @@ class DatasetSource:
             raise BrowseError(
                 f"cannot read {acquisition_id!r} from {str(self._root)!r}: {err}"
             ) from err
-        order = "t_exposure_ns" if "t_exposure_ns" in names else "frame_seq"
-        table = table.sort_by([(order, "ascending")])
+        order = [c for c in ("host_receive_ns", "t_exposure_ns", "frame_seq") if c in names]
+        table = table.sort_by([(order[0], "ascending"), ("frame_seq", "ascending")])
         n = table.num_rows
 
         def floats(name: str) -> NDArray[np.float64]:
@@ -308,6 +334,9 @@ class DatasetSource:
             acquisition_id=acquisition_id,
             frame_seq=frame_seq,
             t_exposure_ns=t_ns,
+            timeline_ns=bs_timeline(
+                ints("host_receive_ns") if "host_receive_ns" in names else t_ns
+            ),
             range_mm=floats("range_mm"),
             range_status=ints("range_status"),
             yaw_rate=floats("yaw_rate"),

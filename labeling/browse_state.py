@@ -51,6 +51,7 @@ class SequenceTrack:
     acquisition_id: str
     frame_seq: NDArray[np.int64]  # the camera's frame counter, the key of the overrides
     t_exposure_ns: NDArray[np.int64]  # device time of exposure, ns since tick 0 of the epoch
+    timeline_ns: NDArray[np.int64]  # play/plot clock: host receive ns, see timeline()
     range_mm: NDArray[np.float64]  # front ToF at exposure
     range_status: NDArray[np.int64]  # VL53L1x status, 0 = valid, -1 = unmatched
     yaw_rate: NDArray[np.float64]  # the label, pilot command normalised to [-1, 1], left +
@@ -108,6 +109,21 @@ class BrowseState:
     def visible(self) -> tuple[SequenceInfo, ...]:
         """The sequences that pass the filters, in listing order."""
         return tuple(s for s in self.sequences if self.filters.matches(s.characteristics))
+
+
+# ---------------------------------------------------------------------------- time
+
+
+def timeline(host_receive_ns: NDArray[np.int64]) -> NDArray[np.int64]:
+    """The clock of playback and plots: host receive time, frames in arrival order.
+
+    Not the exposure time: an unmatched frame's exposure estimate can be far off (seen in
+    emulator recordings: +18 s before the clock model settles) and an STM32 reboot restarts the
+    device clock, while the host clock spans both; its jitter (a few ms) does not show at
+    10 frame/s. Made non-decreasing because searchsorted needs sorted times.
+    """
+    monotonic: NDArray[np.int64] = np.maximum.accumulate(np.asarray(host_receive_ns, np.int64))
+    return monotonic
 
 
 # ---------------------------------------------------------------------------- listing
@@ -183,24 +199,24 @@ def set_playing(state: BrowseState, playing: bool) -> BrowseState:
     return replace(state, playing=playing and state.n_frames > 1)
 
 
-def play_index(t_exposure_ns: NDArray[np.int64], start_index: int, elapsed_ns: int) -> int:
+def play_index(timeline_ns: NDArray[np.int64], start_index: int, elapsed_ns: int) -> int:
     """The frame to show ``elapsed_ns`` after playback started at ``start_index``: the last frame
     exposed no later than ``t[start] + elapsed`` (so gaps and rate changes play as recorded).
 
     ``play_index([0, 100, 200, 400], 1, 150) == 2``.
     """
-    target = int(t_exposure_ns[start_index]) + int(elapsed_ns)
-    index = int(np.searchsorted(t_exposure_ns, target, side="right")) - 1
-    return min(max(index, start_index), len(t_exposure_ns) - 1)
+    target = int(timeline_ns[start_index]) + int(elapsed_ns)
+    index = int(np.searchsorted(timeline_ns, target, side="right")) - 1
+    return min(max(index, start_index), len(timeline_ns) - 1)
 
 
 def play_tick(
-    state: BrowseState, t_exposure_ns: NDArray[np.int64], start_index: int, elapsed_ns: int
+    state: BrowseState, timeline_ns: NDArray[np.int64], start_index: int, elapsed_ns: int
 ) -> BrowseState:
     """Advance playback to the recorded time; stops on the last frame."""
     if not state.playing:
         return state
-    index = play_index(t_exposure_ns, start_index, elapsed_ns)
+    index = play_index(timeline_ns, start_index, elapsed_ns)
     return replace(seek(state, index), playing=index < state.n_frames - 1)
 
 
@@ -347,7 +363,7 @@ def describe_frame(state: BrowseState, track: SequenceTrack) -> str:
     collision = (
         f"**{effective}** (edited, rule {rule_text})" if edit.collision is not None else rule_text
     )
-    t_s = (int(track.t_exposure_ns[i]) - int(track.t_exposure_ns[0])) / 1e9
+    t_s = (int(track.timeline_ns[i]) - int(track.timeline_ns[0])) / 1e9
     lines = [
         f"**frame {i} / {len(track) - 1}** · seq {seq} · t = {t_s:.2f} s"
         + (" · **DELETED**" if edit.deleted else ""),

@@ -298,7 +298,7 @@ class BrowseApp:
         track = self._source.track(acquisition_id)
         overrides = read_overrides(self._source.overrides_path(acquisition_id), acquisition_id)
         self._track = track
-        self._x_s = bs.relative_seconds(track.t_exposure_ns).astype(np.float32)
+        self._x_s = bs.relative_seconds(track.timeline_ns).astype(np.float32)
         self._range_f32 = track.range_mm.astype(np.float32)
         self._yaw_f32 = track.yaw_rate.astype(np.float32)
         self._threshold = np.full(len(track), THRESHOLD_LINE_MM, dtype=np.float32)
@@ -367,7 +367,7 @@ class BrowseApp:
         self._sequence_info.content = (
             f"**{track.acquisition_id}** · {c.scenario} · path {c.path} · obstacles "
             f"{c.obstacles} · light {c.light} · {c.height_m} m  \n"
-            f"{len(track)} frames at {bs.recorded_rate_hz(track.t_exposure_ns):.1f} fps · "
+            f"{len(track)} frames at {bs.recorded_rate_hz(track.timeline_ns):.1f} fps · "
             + (f"edits → `{sidecar.name}`" if sidecar is not None else "read-only")
         )
         lo, hi = bs.fixed_range(track.range_mm, 0.0, 4000.0)
@@ -393,16 +393,21 @@ class BrowseApp:
         self._path.points = pairs[keep].astype(np.float32)
         self._path.colors = np.repeat(colors[keep][:, None, :], 2, axis=1)
         self._path.visible = self._frustum.visible = True
-        center = points[finite].mean(axis=0)
+        # Frame the whole path: look at its middle from a distance that grows with its size,
+        # and size the frustum so it stays visible on a 10 m corridor as on a 1 m hop.
+        lo, hi = points[finite].min(axis=0), points[finite].max(axis=0)
+        center, extent_m = (lo + hi) / 2.0, float(np.max(hi - lo))
+        distance_m = max(3.0, 0.9 * extent_m)
+        self._frustum.scale = max(FRUSTUM_SCALE_M, extent_m / 30.0)
         self._server.initial_camera.look_at = (
             float(center[0]),
             float(center[1]),
             float(center[2]),
         )
         self._server.initial_camera.position = (
-            float(center[0]) - 3.0,
-            float(center[1]) - 3.0,
-            float(center[2]) + 3.0,
+            float(center[0]) - 0.6 * distance_m,
+            float(center[1]) - 0.6 * distance_m,
+            float(center[2]) + 0.8 * distance_m,
         )
 
     def _render_labels(self) -> None:
@@ -410,9 +415,9 @@ class BrowseApp:
         track = self._track
         if track is None:
             return
-        self._collision_series = bs.effective_collision(track, self._state.overrides).astype(
-            np.float32
-        )
+        labels = bs.effective_collision(track, self._state.overrides)
+        # An unknown label (-1, no matched reading) is a gap in the plot, not a third value.
+        self._collision_series = np.where(labels < 0, np.nan, labels).astype(np.float32)
         deleted = bs.deleted_mask(track, self._state.overrides)
         self._deleted_series = np.where(deleted, 0.5, np.nan).astype(np.float32)
         if track.has_pose:
@@ -464,7 +469,7 @@ class BrowseApp:
                     shown = state.frame_index
                 else:
                     elapsed = time.monotonic_ns() - anchor[1]
-                    self._apply(bs.play_tick(state, track.t_exposure_ns, anchor[0], elapsed))
+                    self._apply(bs.play_tick(state, track.timeline_ns, anchor[0], elapsed))
                     shown = self._state.frame_index
             if anchor is None:
                 self._wake.wait(timeout=0.5)

@@ -17,6 +17,7 @@ def _track(acq: str = "a", n: int = 5, *, collision: list[int] | None = None) ->
         acquisition_id=acq,
         frame_seq=np.arange(10, 10 + n, dtype=np.int64),  # seq != index on purpose
         t_exposure_ns=np.arange(n, dtype=np.int64) * 100_000_000,
+        timeline_ns=np.arange(n, dtype=np.int64) * 100_000_000,
         range_mm=1000.0 + 500.0 * f,
         range_status=np.zeros(n, dtype=np.int64),
         yaw_rate=np.zeros(n),
@@ -115,9 +116,21 @@ def test_play_index_follows_recorded_times_including_gaps() -> None:
     assert bs.play_index(t, 0, 10_000) == 4
 
 
+def test_timeline_is_host_time_made_non_decreasing() -> None:
+    host = np.array([0, 100, 100, 90, 300], dtype=np.int64)
+    assert bs.timeline(host).tolist() == [0, 100, 100, 100, 300]
+    assert bs.timeline(host[:0]).tolist() == []
+
+
+@given(st.lists(st.integers(0, 10**12), max_size=30))
+def test_timeline_is_monotonic(host: list[int]) -> None:
+    out = bs.timeline(np.array(host, dtype=np.int64))
+    assert np.all(np.diff(out) >= 0) and len(out) == len(host)
+
+
 def test_play_tick_stops_on_the_last_frame() -> None:
     state = bs.set_playing(_opened(), True)
-    t = _track("a-normal").t_exposure_ns
+    t = _track("a-normal").timeline_ns
     middle = bs.play_tick(state, t, 0, 250_000_000)
     assert middle.frame_index == 2 and middle.playing
     end = bs.play_tick(state, t, 0, 10_000_000_000)
