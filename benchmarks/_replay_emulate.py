@@ -1,0 +1,50 @@
+"""``dronet-collect emulate`` with the picture work taken out, for the recorder headroom benchmark.
+
+    .venv/bin/python benchmarks/_replay_emulate.py [any `emulate` option]...
+
+The real emulator (firmware_stubs: the same event loop, CRTP/UDP STM32, log blocks, GAP8/NINA
+TCP stream, GPIO ticks, truth files) except that the camera renders only its first
+``POOL_FRAMES`` frames; later frames reuse those pictures and their JPEG encodings in turn
+(frame ``seq`` shows picture ``seq % POOL_FRAMES``). Everything else per frame is computed as
+usual: exposure schedule, chunking, trailer tick, truth row with the JPEG's CRC-32. Rendering
+plus encoding costs ~5 ms per frame, so unmodified `emulate` saturates near 10x on one idle
+core (benchmarks/bench_emulator.py): this lets the benchmark drive the *recorder* past that.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+import firmware_stubs.gap8
+from firmware_stubs.camera import Camera, Capture
+from firmware_stubs.cli import app
+from firmware_stubs.jpeg import encode_gap8
+
+POOL_FRAMES = 40
+
+_original_capture = Camera.capture
+_pool: list[Capture] = []
+_encoded: dict[int, Any] = {}
+
+
+def _capture(self: Camera, pose: Any, t_ns: int, frame_seq: int) -> Capture:
+    if len(_pool) < POOL_FRAMES:
+        capture = _original_capture(self, pose, t_ns, frame_seq)
+        _pool.append(capture)
+        return capture
+    return _pool[frame_seq % POOL_FRAMES]
+
+
+def _encode(image: Any) -> Any:
+    key = id(image)
+    if key not in _encoded:  # pool images stay referenced, so their ids stay unique
+        _encoded[key] = encode_gap8(image)
+    return _encoded[key]
+
+
+Camera.capture = _capture  # type: ignore[method-assign]
+firmware_stubs.gap8.encode_gap8 = _encode  # type: ignore[assignment]
+
+if __name__ == "__main__":
+    app(args=sys.argv[1:], prog_name="emulate")

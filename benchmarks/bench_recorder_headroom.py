@@ -1,0 +1,145 @@
+"""Recorder headroom: the highest emulator ``--time-scale`` at which ``dronet-collect record``
+keeps 100 % of the frames and log samples of 30 s of simulated flight, as a multiple of the
+paper's rates (10 frame/s, 100 samples/s per state block; target >= 20x, i.e. 200 frame/s and
+2 000 samples/s), and the recorder's CPU share at 1x.
+
+Real processes on loopback: ``emulate --time-scale K`` (ephemeral ports, ``--truth``) and
+``record``. The window starts when the recorder's ``.mcap.part`` appears (both links up) and
+lasts 30 simulated s (30/K wall s); then the emulator is stopped (it writes what it sent), the
+recorder gets 2 s to drain its sockets and is stopped. "Kept" = every JPEG the emulator sent is
+in ``/camera/image`` byte for byte (CRC-32) and every LOGDATA packet it sent is in a log-block
+topic (by 24-bit tick). Baseline, same run: what the emulator delivered (its own limit at high K
+on this machine, reported beside each scale). CPU share: /proc utime+stime of the recorder
+process (all threads) over a 15 s window at 1x, in % of one core.
+
+    .venv/bin/python benchmarks/bench_recorder_headroom.py                 # full (~3 min)
+    .venv/bin/python benchmarks/bench_recorder_headroom.py --quick         # smoke: 2 short runs
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import sys
+import tempfile
+import time
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+from _flights import (
+    PAPER_FPS,
+    PAPER_SAMPLE_HZ,
+    compare,
+    cpu_seconds,
+    start_flight,
+    stop_flight,
+    write_result,
+)
+
+TARGET_X = 20.0
+SCENARIO = "u-turn"  # the emulator default: a corridor, a 180° turn, back
+SCALES = (5, 10, 15, 20, 25, 30, 40, 60, 80)
+
+
+def fly(tmp: Path, scale: float, sim_s: float, name: str, *, replay: bool) -> dict[str, Any]:
+    emulate = ["--time-scale", f"{scale:g}", "--scenario", SCENARIO]
+    record = ["--meta", f"emulator.time_scale={scale:g}"]
+    flight = start_flight(tmp, name, emulate, record, replay=replay)
+    wall_s = sim_s / scale
+    cpu0_rec, cpu0_emu = cpu_seconds(flight.recorder.pid), cpu_seconds(flight.emulator.pid)
+    t0 = time.perf_counter()
+    time.sleep(wall_s)
+    cpu_rec = cpu_seconds(flight.recorder.pid) - cpu0_rec
+    cpu_emu = cpu_seconds(flight.emulator.pid) - cpu0_emu
+    elapsed = time.perf_counter() - t0
+    stop_flight(flight)
+    result = compare(flight)
+    return {
+        "time_scale": scale,
+        "source": "replay" if replay else "emulate",
+        "window_wall_s": elapsed,
+        **asdict(result),
+        "all_kept": result.all_kept,
+        "emulator_delivered": result.frames_sent / elapsed / (PAPER_FPS * scale),
+        "frames_per_s": result.frames_sent / elapsed,
+        "samples_per_s": result.samples_sent / elapsed,
+        "recorder_cpu_pct": 100 * cpu_rec / elapsed,
+        "emulator_cpu_pct": 100 * cpu_emu / elapsed,
+    }
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="smoke run: 3 s windows, 2 scales")
+    parser.add_argument("--sim-s", type=float, default=30.0, help="simulated s per scale")
+    parser.add_argument("--cpu-s", type=float, default=15.0, help="wall s of the 1x CPU window")
+    args = parser.parse_args()
+    sim_s, cpu_s, scales = args.sim_s, args.cpu_s, SCALES
+    if args.quick:
+        sim_s, cpu_s, scales = 3.0, 2.0, (10, 20)
+    tmp = Path(tempfile.mkdtemp(prefix="bench-headroom-"))
+    try:
+        one_x = fly(tmp, 1.0, cpu_s, "x1", replay=False)
+        runs: list[dict[str, Any]] = []
+        for scale in scales:
+            try:
+                runs.append(fly(tmp, float(scale), sim_s, f"x{scale}", replay=True))
+            except RuntimeError as err:  # e.g. the links never came up at this rate
+                runs.append({"time_scale": float(scale), "source": "replay", "error": str(err)})
+                print(f"time-scale {scale}: {err}", file=sys.stderr)
+                break
+            if not runs[-1]["all_kept"]:
+                break
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    passed = [r for r in runs if r.get("all_kept")]
+    best = max((r["time_scale"] for r in passed), default=0.0)
+    print(
+        f"## Recorder headroom: {sim_s:g} simulated s per time-scale, {SCENARIO!r}; "
+        f"paper rates {PAPER_FPS:g} frame/s, {PAPER_SAMPLE_HZ:g} samples/s per 100 Hz block"
+    )
+    print()
+    print(
+        "| time-scale | frames kept | samples kept | emulator delivered (baseline) "
+        "| frame/s | samples/s (3 blocks) | recorder CPU | emulator CPU |"
+    )
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    for r in [one_x, *runs]:
+        if "error" in r:
+            print(
+                f"| {r['time_scale']:g}x | links did not come up: {r['error'][:60]} | | | | | | |"
+            )
+            continue
+        print(
+            f"| {r['time_scale']:g}x | {r['frames_kept']}/{r['frames_sent']} "
+            f"| {r['samples_kept']}/{r['samples_sent']} | {r['emulator_delivered']:.0%} "
+            f"| {r['frames_per_s']:.0f} | {r['samples_per_s']:.0f} "
+            f"| {r['recorder_cpu_pct']:.0f} % | {r['emulator_cpu_pct']:.0f} % |"
+        )
+    print()
+    limit = "" if len(passed) < len(runs) else " (every scale tried passed: a lower bound)"
+    emu_bound = [r for r in passed if r["emulator_delivered"] < 0.99]
+    if emu_bound:
+        limit += (
+            f"; from {min(r['time_scale'] for r in emu_bound):g}x the emulator itself delivered "
+            "< 99 % of the nominal frames (machine-bound), so the recorder kept everything sent"
+        )
+    print("| figure | value | target | ratio |")
+    print("|---|---:|---:|---:|")
+    print(
+        f"| highest time-scale with 100 % kept | {best:g}x{limit} | >= {TARGET_X:g}x "
+        f"| {best / TARGET_X:.1f}x |"
+    )
+    print(
+        f"| recorder CPU at 1x ({cpu_s:g} s window) | {one_x['recorder_cpu_pct']:.1f} % of one "
+        f"core | | |"
+    )
+    write_result(
+        "recorder_headroom",
+        {"sim_s": sim_s, "cpu_window_s": cpu_s, "one_x": one_x, "runs": runs, "best_x": best},
+    )
+
+
+if __name__ == "__main__":
+    main()
