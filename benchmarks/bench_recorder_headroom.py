@@ -135,6 +135,8 @@ def main() -> None:
         f"| recorder CPU at 1x ({cpu_s:g} s window) | {one_x['recorder_cpu_pct']:.1f} % of one "
         f"core | | |"
     )
+    if args.quick:
+        return  # a smoke run leaves the last real results alone
     write_result(
         "recorder_headroom",
         {"sim_s": sim_s, "cpu_window_s": cpu_s, "one_x": one_x, "runs": runs, "best_x": best},
