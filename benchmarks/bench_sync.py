@@ -16,17 +16,28 @@
 
 from __future__ import annotations
 
+import math
+import signal
+import subprocess
 import sys
+import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+import pandas as pd
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from collector.sync import SyncConfig, synchronise  # noqa: E402
-from collector.sync_match import interpolate_at, match_nearest  # noqa: E402
+from collector.sync_io import config_for, read_matches, read_recording  # noqa: E402
+from collector.sync_match import (  # noqa: E402
+    SyncMatch,
+    interpolate_at,
+    match_nearest,
+)
 from schemas.wire import TICK_PERIOD_NS  # noqa: E402
 from tests.collector.test_sync_sim import SimConfig, simulate  # noqa: E402
 
@@ -92,8 +103,199 @@ def main(args: list[str]) -> int:
     return 0
 
 
+def run_acquisition(
+    work: Path, name: str, scenario: str, duration_s: float, time_scale: float, faults: list[str]
+) -> tuple[Path, Path]:
+    """emulate + record one acquisition through the real sockets; returns (mcap, truth dir)."""
+    truth = work / f"{name}-truth"
+    exe = str(Path(sys.executable).with_name("dronet-collect"))
+    fault_args = [a for f in faults for a in ("--fault", f)]
+    emulator = subprocess.Popen(
+        [exe, "emulate", "--scenario", scenario, "--duration", str(duration_s),
+         "--time-scale", str(time_scale), "--radio-port", "0", "--camera-port", "0",
+         "--truth", str(truth), *fault_args],
+        stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert emulator.stdout is not None
+        ready = emulator.stdout.readline().split()
+        uris = dict(part.split("=", 1) for part in ready[2:])
+        recorder = subprocess.run(
+            [exe, "record", "--radio", uris["radio"], "--camera", uris["camera"],
+             "--out", str(work), "--name", name, "--duration", str(duration_s / time_scale + 2),
+             "--meta", f"emulator.time_scale={time_scale}",
+             "--meta", f"emulator.scenario={scenario}"],
+            capture_output=True, text=True, check=False,
+        )  # fmt: skip
+        if recorder.returncode != 0:
+            raise RuntimeError(f"record failed: {recorder.stderr[-2000:]}")
+    finally:
+        emulator.send_signal(signal.SIGINT)
+        emulator.wait(timeout=60)
+    return work / f"{name}.mcap", truth
+
+
+@dataclass(frozen=True, slots=True)
+class Scores:
+    frames: int  # frames in the truth that the recording holds
+    matched: int
+    exposure_p50_ms: float  # |t_exposure estimate − true exposure|
+    exposure_p99_ms: float
+    label_p50_ms: float  # |true time of the matched state sample − true exposure|
+    label_p99_ms: float
+    across: int  # frames matched to a state from another epoch or beyond the gap
+
+
+def _pct(x: np.ndarray) -> tuple[float, float]:
+    if not x.size:
+        return math.nan, math.nan
+    return float(np.percentile(x, 50) / MS), float(np.percentile(x, 99) / MS)
+
+
+def score(
+    frame_tick: np.ndarray,
+    t_exposure: np.ndarray,
+    matched: np.ndarray,
+    state_true_ns: np.ndarray,
+    state_epoch: np.ndarray,
+    truth_frames: pd.DataFrame,
+    max_gap_ns: float,
+) -> Scores:
+    """Score per-frame estimates (aligned with ``frame_tick``) against the truth."""
+    true = truth_frames.set_index("tick")
+    known = np.isin(frame_tick, true.index.to_numpy())
+    exposure = np.full(frame_tick.size, np.nan)
+    exposure[known] = true.loc[frame_tick[known], "exposure_ns"].to_numpy()
+    first_epoch = (state_epoch == 0) | np.isnan(state_epoch)
+    ok = known & matched
+    exp_err = np.abs(t_exposure - exposure)[ok]
+    label_err = np.abs(state_true_ns - exposure)[ok]
+    across = int(np.sum(ok & (~first_epoch | (np.abs(state_true_ns - exposure) > max_gap_ns * 2))))
+    return Scores(int(known.sum()), int(ok.sum()), *_pct(exp_err), *_pct(label_err), across)
+
+
+def evaluate(mcap: Path, truth: Path, config: SyncConfig) -> tuple[Scores, Scores, Scores, str]:
+    """(ours offline = resync, ours online = the recorder's, the anchor) and our latency line."""
+    frames_truth = pd.read_parquet(truth / "frames.parquet")
+    samples = pd.read_parquet(truth / "samples.parquet")
+    has_range = samples.groupby("block")["range.front"].apply(lambda c: c.notna().mean())
+    range_block = samples[samples["block"] == has_range.idxmax()]  # the block logging range
+    recording = read_recording(mcap)
+    result = synchronise(recording.frames, recording.states, config_for(recording, config))
+    online, online_meta = read_matches(mcap)
+    tick = recording.frames.tick
+    # true time of a matched state: the range-block sample with that tick nearest our estimate
+    by_tick = range_block.groupby(["epoch", "tick"])["true_ns"].apply(np.asarray).to_dict()
+
+    def ours(matches: list[SyncMatch] | tuple[SyncMatch, ...]) -> Scores:
+        by_seq = {m.frame_seq: m for m in matches}
+        rows = [by_seq.get(int(s)) for s in recording.frames.seq]
+        t_exp = np.asarray([math.nan if m is None else m.t_exposure_ns for m in rows])
+        hit = np.asarray([m is not None and m.matched for m in rows])
+        true_state = np.full(tick.size, np.nan)
+        epoch = np.full(tick.size, np.nan)
+        for i, m in enumerate(rows):
+            if m is None or not m.matched or m.state_tick is None or m.t_state_ns is None:
+                continue
+            for e in sorted({int(k[0]) for k in by_tick}):
+                cands = by_tick.get((e, m.state_tick))
+                if cands is not None:
+                    j = int(np.argmin(np.abs(cands - m.t_state_ns)))
+                    if not np.isfinite(true_state[i]) or abs(cands[j] - m.t_state_ns) < abs(
+                        true_state[i] - m.t_state_ns
+                    ):
+                        true_state[i], epoch[i] = cands[j], e
+        return score(tick, t_exp, hit, true_state, epoch, frames_truth, config.max_gap_ns)
+
+    # the anchor: argmin |state_tick − image_tick| over the range block as recorded (its ticks
+    # are the wire's, unwrapped by the recorder); exposure = tick · 15 ms, no gap, no epochs
+    rec_range = recording.states[0]
+    st_tick = np.asarray(rec_range.tick_raw, dtype=np.int64)
+    idx = np.searchsorted(np.sort(st_tick), tick)  # speed only: equals argmin on sorted ticks
+    order = np.argsort(st_tick, kind="stable")
+    sorted_ticks = st_tick[order]
+    lo = np.clip(idx - 1, 0, sorted_ticks.size - 1)
+    hi = np.clip(idx, 0, sorted_ticks.size - 1)
+    pick = np.where(np.abs(sorted_ticks[hi] - tick) < np.abs(sorted_ticks[lo] - tick), hi, lo)
+    picked = sorted_ticks[pick]
+    true_state = np.full(tick.size, np.nan)
+    truth_first = range_block[range_block["epoch"] == 0].groupby("tick")["true_ns"].min()
+    truth_any = range_block.groupby("tick")["true_ns"].min()
+    for i, t in enumerate(picked.tolist()):
+        if t in truth_first.index:
+            true_state[i] = truth_first[t]
+        elif t in truth_any.index:
+            true_state[i] = truth_any[t]
+    epochs = np.where(np.isin(picked, truth_first.index.to_numpy()), 0.0, 1.0)
+    anchor = score(
+        tick, tick * float(TICK_PERIOD_NS), np.ones(tick.size, dtype=np.bool_), true_state,
+        epochs, frames_truth, config.max_gap_ns,
+    )  # fmt: skip
+    lat = result.summary.latency
+    online_lat = online_meta.get("latency_ns", "?")
+    line = (
+        f"latency {lat.latency_ns / MS:.1f} ms ({lat.source.value}, R² {lat.r2:.3f}, "
+        f"{lat.pairs} pairs; online {float(online_lat) / MS:.1f} ms "
+        f"{online_meta.get('latency_source', '?')}), drift {result.summary.drift_ppm:+.0f} ppm, "
+        f"host jitter {result.summary.sample_jitter_ns / MS:.2f} ms"
+    )
+    return ours(result.matches), ours(online), anchor, line
+
+
+def _row(name: str, s: Scores) -> str:
+    return (
+        f"| {name} | {s.matched}/{s.frames} | {s.exposure_p50_ms:.2f} | {s.exposure_p99_ms:.2f} | "
+        f"{s.label_p50_ms:.2f} | {s.label_p99_ms:.2f} | {s.across} |"
+    )
+
+
 def accuracy() -> None:
-    print("## (b) accuracy on emulated acquisitions: not available yet")
+    config = SyncConfig()
+    runs = [
+        ("u-turn", "u-turn", 60.0, 1.0, []),
+        ("office-turns", "office-turns", 60.0, 1.0, []),
+        ("faults", "u-turn", 60.0, 1.0,
+         ["camera_drop=0.1", "radio_loss=0.05", "stm32_reboot_s=35"]),
+    ]  # fmt: skip
+    print("## (b) accuracy on emulated acquisitions (emulate + record, then resync), vs --truth")
+    print()
+    print("| run / method | matched | exposure p50 ms | p99 ms | label p50 ms | p99 ms | "
+          "across gap/epoch |")  # fmt: skip
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    notes = []
+    calibrated_ns: int | None = None
+    with tempfile.TemporaryDirectory() as tmp:
+        for name, scenario, duration, scale, faults in runs:
+            mcap, truth = run_acquisition(Path(tmp), name, scenario, duration, scale, faults)
+            offline, online, anchor, line = evaluate(mcap, truth, config)
+            print(_row(f"{name}: ours (resync, default)", offline))
+            print(_row(f"{name}: ours (online, as recorded)", online))
+            if calibrated_ns is not None:
+                fixed = SyncConfig(latency_ns=calibrated_ns)
+                print(
+                    _row(
+                        f"{name}: ours (resync, calibrated latency)",
+                        evaluate(mcap, truth, fixed)[0],
+                    )
+                )
+            print(_row(f"{name}: anchor argmin", anchor))
+            if calibrated_ns is None:  # "calibrate the drone" on the first flight only
+                frames = pd.read_parquet(truth / "frames.parquet")
+                calibrated_ns = int((frames["latch_ns"] - frames["exposure_ns"]).median())
+                notes.append(
+                    f"- calibrated latency (median latch − exposure of the first flight, "
+                    f"applied to the later ones): {calibrated_ns / MS:.1f} ms"
+                )
+            notes.append(f"- {name} ({scenario}, {duration:g} s, time scale {scale:g}"
+                         f"{', ' + ' '.join(faults) if faults else ''}): {line}")  # fmt: skip
+    print()
+    print(
+        "exposure = |estimated exposure − true exposure| (the anchor's estimate is tick·15 ms); "
+        "label = |true time of the matched state sample − true exposure|; across = matched "
+        "frames whose state is from another STM32 epoch or further than 2×max gap in truth."
+    )
+    print()
+    print("\n".join(notes))
 
 
 if __name__ == "__main__":

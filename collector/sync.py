@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from collector.errors import SyncError
-from collector.sync_clock import ClockLine, EpochRule, EpochTracker
+from collector.sync_clock import ClockLine, EpochRule, EpochTracker, fit_clock_line
 from collector.sync_latency import LatencyEstimate, LatencySource, estimate_latency
 from collector.sync_match import SyncMatch, interpolate_at, match_nearest
 from collector.sync_segment import SegmentInput, place_segment, window_line
@@ -65,6 +65,7 @@ class SyncConfig:
     latency_window_frames: int = 1500  # ...found among the first frames (150 s at 10 frame/s)
     latency_min_pairs: int = 40
     latency_min_r2: float = 0.3
+    latency_max_ci_ns: int = 30_000_000  # a wider 2-sigma interval: too little turning, the prior
     min_shift_px: float = 1.5  # a pair turns if the image moved at least this much
     max_pair_ticks: int = 20  # pairs further apart (dropped frames) are not used
     time_scale: float = 1.0  # device ns per host ns (the emulator's --time-scale K)
@@ -73,6 +74,7 @@ class SyncConfig:
     window_ticks: int = 128  # each segment is fitted on ±2 s of samples
     reorder_ticks: int = 32  # a tick this far behind is a late packet, further is a new epoch
     consistency_ticks: int = 8  # a frame whose host time disagrees more is not in this epoch
+    anchor_ticks: int = 640  # tick 0's host time: one line over the epoch's first ~10 s
     hold_host_ns: int = 2_000_000_000  # how long (host ns) the camera may lag the radio online
 
     def epoch_rule(self, modulus: int | None) -> EpochRule:
@@ -110,6 +112,7 @@ class SyncSummary:
             "latency_source": self.latency.source.value,
             "latency_r2": f"{self.latency.r2:.3f}",
             "latency_pairs": str(self.latency.pairs),
+            "latency_ci_ns": f"{self.latency.ci_low_ns:.0f}..{self.latency.ci_high_ns:.0f}",
             "state_epochs": str(self.state_epochs),
             "camera_epochs": str(self.camera_epochs),
             "frames": str(self.frames),
@@ -211,6 +214,7 @@ class _Epoch:
     first_host_ns: int
     first_segment: int
     max_tick: int
+    first_tick: int
     closed: bool = False
     anchor: float | None = None
     last_line: ClockLine | None = None
@@ -334,7 +338,7 @@ class SyncEngine:
         for ep in self._epochs.values():
             ep.closed = True
         first = (tick - self.config.reorder_ticks) // self.config.segment_ticks
-        self._epochs[epoch] = _Epoch(epoch, host_ns, first, tick, next_segment=first)
+        self._epochs[epoch] = _Epoch(epoch, host_ns, first, tick, tick, next_segment=first)
         self._epoch_starts.append((host_ns, epoch))
 
     # ------------------------------------------------------------------------------ output
@@ -401,6 +405,24 @@ class SyncEngine:
         cfg = self.config
         s, w = cfg.segment_ticks, cfg.window_ticks
         self._consolidate(ep)
+        if ep.anchor is None:
+            # Extrapolating one 4 s window to tick 0 costs ~2 ms per 300 ticks of slope noise
+            # (the 15 ms quantum is in the residuals); a 10 s line pins it to ~0.2 ms.
+            end = ep.first_tick + cfg.anchor_ticks
+            if not ep.closed and ep.max_tick < end + cfg.reorder_ticks:
+                return
+            z = int(np.searchsorted(ep.tick, end, "left"))
+            if z < 8:
+                z = ep.tick.size
+            if z == 0:
+                self._close_frames(ep)
+                return
+            line = fit_clock_line(
+                ep.tick[:z],
+                ep.host[:z] - ep.first_host_ns,
+                nominal_slope_ns=cfg.nominal_tick_ns / cfg.time_scale,
+            )
+            ep.anchor = line.intercept_ns
         while True:
             k = ep.next_segment
             lo_tick, hi_tick = k * s, (k + 1) * s
@@ -569,6 +591,7 @@ class SyncEngine:
             prior_ns=cfg.prior_latency_ns,
             min_pairs=cfg.latency_min_pairs,
             min_r2=cfg.latency_min_r2,
+            max_ci_ns=cfg.latency_max_ci_ns,
         )
 
     def _emit(self) -> list[SyncMatch]:

@@ -38,6 +38,13 @@ def resync_command(
     max_gap_ms: Annotated[
         float, typer.Option(help="Frames with no state this close are unmatched.")
     ] = 30.0,
+    image_motion: Annotated[
+        bool,
+        typer.Option(
+            help="Decode the JPEGs to estimate the latency from image motion; "
+            "--no-image-motion reproduces a recorder that did not pass images to its matcher."
+        ),
+    ] = True,
     time_scale: Annotated[
         float | None,
         typer.Option(help="Emulator --time-scale (default: from the emulator metadata, else 1)."),
@@ -52,7 +59,9 @@ def resync_command(
         raise SyncError(f"--max-gap-ms {max_gap_ms!r} must be > 0 and --latency-ms >= 0")
     with Progress(transient=True) as progress:
         task = progress.add_task("reading", total=None)
-        recording = read_recording(file, lambda n: progress.advance(task, n))
+        recording = read_recording(
+            file, lambda n: progress.advance(task, n), image_motion=image_motion
+        )
         base = SyncConfig(
             max_gap_ns=round(max_gap_ms * 1e6),
             latency_ns=None if latency_ms is None else round(latency_ms * 1e6),

@@ -139,10 +139,11 @@ class ClockLine:
 
 
 def fit_clock_line(tick: I64, host_ns: I64, *, nominal_slope_ns: float) -> ClockLine:
-    """Least squares of host time on tick, refitted once without outliers beyond 3.5 sigma (MAD).
+    """Least squares of host time on tick without outliers beyond 3.5 sigma (MAD), 3 passes.
 
-    Radio delays are positive and skewed; one rejection pass keeps a stalled packet from tilting
-    the line. Fewer than 8 samples or a span under 8 ticks: the nominal slope, median intercept.
+    Radio delays are positive and skewed; the rejection keeps stalled packets from tilting the
+    line, and the start (a median of pair slopes) keeps a whole burst of them from it.
+    Fewer than 8 samples or a span under 8 ticks: the nominal slope, median intercept.
     """
     x = np.asarray(tick, dtype=np.float64)
     y = np.asarray(host_ns, dtype=np.float64)
@@ -153,17 +154,27 @@ def fit_clock_line(tick: I64, host_ns: I64, *, nominal_slope_ns: float) -> Clock
     if x.size < 8 or float(xc.max() - xc.min()) < 8:
         intercept = float(np.median(y - nominal_slope_ns * xc))
         return ClockLine(intercept - nominal_slope_ns * x0, nominal_slope_ns, math.inf, x.size)
+    # Start from a median of pair slopes (i, i + n/2): robust to a burst of late packets (a
+    # radio queue flushing at connect) that would tilt a least-squares line by seconds.
+    half = x.size // 2
+    dx = xc[half : 2 * half] - xc[:half]
+    ok = dx > 0
+    slope = (
+        float(np.median((y[half : 2 * half][ok] - y[:half][ok]) / dx[ok]))
+        if ok.any()
+        else nominal_slope_ns
+    )
+    intercept = float(np.median(y - slope * xc))
     keep = np.ones(x.size, dtype=np.bool_)
-    slope = intercept = 0.0
     sigma = math.inf
-    for _ in range(2):
-        slope, intercept = _lstsq_line(xc[keep], y[keep])
+    for _ in range(3):
         resid = y - (intercept + slope * xc)
         mad = float(np.median(np.abs(resid[keep] - np.median(resid[keep]))))
         sigma = max(_MAD_TO_SIGMA * mad, 1.0)
         keep = np.abs(resid - np.median(resid[keep])) <= 3.5 * sigma
         if int(keep.sum()) < 8:
             break
+        slope, intercept = _lstsq_line(xc[keep], y[keep])
     return ClockLine(intercept - slope * x0, slope, sigma, int(x.size))
 
 

@@ -91,11 +91,17 @@ def blocks_of(metadata: Mapping[str, Mapping[str, str]]) -> tuple[LogBlockSpec, 
         return LOG_BLOCKS
 
 
-def read_recording(path: Path, progress: Callable[[int], None] | None = None) -> Recording:
-    """Frames, log blocks and metadata of one recording (raises RecordingError on a bad file)."""
+def read_recording(
+    path: Path, progress: Callable[[int], None] | None = None, *, image_motion: bool = True
+) -> Recording:
+    """Frames, log blocks and metadata of one recording (raises RecordingError on a bad file).
+
+    ``image_motion=False`` skips decoding the JPEGs (no latency estimate: what a recorder
+    that does not hand its matcher the images computes).
+    """
     try:
         with path.open("rb") as stream:
-            return _read(stream, progress)
+            return _read(stream, progress, image_motion)
     except OSError as err:
         raise RecordingError(f"cannot read {str(path)!r}: {err}") from err
     except READ_ERRORS as err:
@@ -105,7 +111,9 @@ def read_recording(path: Path, progress: Callable[[int], None] | None = None) ->
         ) from err
 
 
-def _read(stream: IO[bytes], progress: Callable[[int], None] | None) -> Recording:
+def _read(
+    stream: IO[bytes], progress: Callable[[int], None] | None, image_motion: bool
+) -> Recording:
     reader = make_reader(stream)
     metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
     blocks = blocks_of(metadata)
@@ -113,7 +121,7 @@ def _read(stream: IO[bytes], progress: Callable[[int], None] | None) -> Recordin
     frames: list[dict[str, Any]] = []
     images: dict[int, bytes] = {}
     rows: dict[str, list[dict[str, Any]]] = {b.name: [] for b in blocks}
-    wanted = [topics.CAMERA_FRAME, topics.CAMERA_IMAGE, *by_topic]
+    wanted = [topics.CAMERA_FRAME, *by_topic] + ([topics.CAMERA_IMAGE] if image_motion else [])
     count = 0
     for _, channel, message in reader.iter_messages(topics=wanted, log_time_order=True):
         count += 1

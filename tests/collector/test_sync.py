@@ -76,11 +76,17 @@ def test_a_reboot_near_the_wrap_is_not_taken_for_a_wrap() -> None:
 )
 def test_unwrap_of_wrap_is_identity(start: int, steps: list[int]) -> None:
     ticks = start + np.concatenate([[0], np.cumsum(steps)]).astype(np.int64)
-    got = assign_epochs(wrap_ticks(ticks), HOST0 + ticks * TICK, EpochRule())
-    # the first message fixes the epoch's wrap count; differences are exact after that
-    assert (got.tick - got.tick[0]).tolist() == (ticks - ticks[0]).tolist()
-    assert set(got.epoch.tolist()) == {0}
-    assert got.tick[0] == ticks[0] % LOG_TICK_MODULUS
+    raw = wrap_ticks(ticks)
+    got = assign_epochs(raw, HOST0 + ticks * TICK, EpochRule())
+    # raw 0 is what the STM32 logs before its sync pulse: dropped, even right after a wrap
+    assert got.accepted.tolist() == (raw != 0).tolist()
+    ok = got.accepted
+    if ok.any():
+        # the first message fixes the epoch's wrap count; differences are exact after that
+        first = int(np.flatnonzero(ok)[0])
+        assert (got.tick[ok] - got.tick[first]).tolist() == (ticks[ok] - ticks[first]).tolist()
+        assert set(got.epoch[ok].tolist()) == {0}
+        assert got.tick[first] == ticks[first] % LOG_TICK_MODULUS
 
 
 # ---------------------------------------------------------------------- clock fit, placement

@@ -1,0 +1,68 @@
+"""Online (as recorded) == offline (resync) on a real emulate + record run, with faults on."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+from mcap.reader import make_reader
+
+from collector.sync_io import read_matches
+from tests.collector.conftest import DRONET, Emulator, start_emulator, start_recorder
+
+pytestmark = pytest.mark.slow
+
+
+def _bodies(path: Path) -> list[dict[str, object]]:
+    with path.open("rb") as stream:
+        reader = make_reader(stream)
+        out = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/sync/match"])]
+    return sorted(out, key=lambda b: int(b["frame_seq"]))  # type: ignore[call-overload]
+
+
+def test_online_equals_resync_and_nothing_matches_across_a_reboot(
+    tmp_path: Path, emulator_factory: list[Emulator]
+) -> None:
+    scale, sim_s, reboot_s = 2.0, 44.0, 26.0
+    emulator = start_emulator(
+        tmp_path, "--scenario", "u-turn", "--time-scale", str(scale), "--duration", str(sim_s),
+        "--fault", "camera_drop=0.1", "--fault", "radio_loss=0.05",
+        "--fault", f"stm32_reboot_s={reboot_s}",
+    )  # fmt: skip
+    emulator_factory.append(emulator)
+    out = tmp_path / "sessions"
+    recorder = start_recorder(
+        emulator, out, "--name", "acq", "--duration", str(sim_s / scale),
+        "--meta", f"emulator.time_scale={scale}",
+    )  # fmt: skip
+    assert recorder.wait(timeout=120) == 0, recorder.stderr.read() if recorder.stderr else ""
+    emulator.stop()
+    mcap = out / "acq.mcap"
+    resynced = tmp_path / "resync.mcap"
+    done = subprocess.run(
+        [DRONET, "resync", str(mcap), "-o", str(resynced), "--no-image-motion"],
+        capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    online, offline = _bodies(mcap), _bodies(resynced)
+    assert len(online) > 30
+    assert online == offline  # the recorder's live matches are exactly the offline ones
+
+    matches, meta = read_matches(resynced)
+    assert int(meta["state_epochs"]) == 2
+    truth = pd.read_parquet(emulator.truth / "frames.parquet").set_index("tick")
+    matched = [m for m in matches if m.matched]
+    assert matched
+    # after the reboot the STM32 counts from 0 while the GAP8 does not: never matched there
+    for m in matched:
+        exposure = int(truth.loc[m.frame_tick, "exposure_ns"])
+        assert exposure < reboot_s * 1e9 + 60e6, m
+        assert m.residual_ns is not None and abs(m.residual_ns) <= 30_000_000
+    before = truth[truth["exposure_ns"] < (reboot_s - 1) * 1e9]
+    kept = {m.frame_tick for m in matched}
+    recorded = {m.frame_tick for m in matches}
+    assert np.mean([t in kept for t in before.index if t in recorded]) > 0.9
