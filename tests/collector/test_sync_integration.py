@@ -44,13 +44,17 @@ def test_online_equals_resync_and_nothing_matches_across_a_reboot(
     mcap = out / "acq.mcap"
     resynced = tmp_path / "resync.mcap"
     done = subprocess.run(
-        [DRONET, "resync", str(mcap), "-o", str(resynced), "--no-image-motion"],
+        [DRONET, "resync", str(mcap), "-o", str(resynced)],
         capture_output=True, text=True, timeout=120, check=False,
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
     online, offline = _bodies(mcap), _bodies(resynced)
     assert len(online) > 30
     assert online == offline  # the recorder's live matches are exactly the offline ones
+    with mcap.open("rb") as a, resynced.open("rb") as b:
+        live = {m.name: m.metadata for m in make_reader(a).iter_metadata()}["sync"]
+        again = {m.name: m.metadata for m in make_reader(b).iter_metadata()}["sync"]
+    assert live == again  # same clock model, same latency (estimated from the JPEGs or prior)
 
     matches, meta = read_matches(resynced)
     assert int(meta["state_epochs"]) == 2
