@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from firmware_stubs.world import SurfaceKind, World, cast_rays
+from firmware_stubs.world import SurfaceKind, Surfaces, World, cast_rays
 from schemas.wire import IMAGE_HEIGHT, IMAGE_WIDTH
 
 HFOV_RAD = np.radians(80.0)
@@ -126,6 +126,20 @@ def _surface_texture(
     return out
 
 
+def _person_cutout(
+    h: np.ndarray, u_m: np.ndarray, surfaces: Surfaces, idx: np.ndarray, person_col: np.ndarray
+) -> np.ndarray:
+    """Pixels of a person's box that are not the person: between the legs, beside the head."""
+    seg = surfaces.segments[idx]
+    across = np.abs(u_m / np.maximum(np.hypot(seg[:, 2] - seg[:, 0], seg[:, 3] - seg[:, 1]), 1e-6)
+                    - 0.5).astype(np.float32)  # fmt: skip
+    legs = (h < 0.8) & (across < 0.07)[None, :]
+    head = (h > 1.5) & (across > 0.2)[None, :]
+    neck = (h > 1.42) & (across > 0.38)[None, :]
+    out: np.ndarray = person_col[None, :] & (legs | head | neck)
+    return out
+
+
 class Camera:
     """Renders frames from poses; keeps the auto-exposure state between frames."""
 
@@ -187,6 +201,9 @@ class Camera:
             h = z + ROW_TAN * d_col[None, :]  # height of each pixel's point on the surface
             top = surfaces.height_m[idx].astype(np.float32)
             mask = valid[None, :] & (h >= 0) & (h <= top[None, :])
+            person_col = valid & (surfaces.kind[idx] == SurfaceKind.PEDESTRIAN)
+            if person_col.any():
+                mask &= ~_person_cutout(h, hits.u_m[:, layer], surfaces, idx, person_col)
             if not mask.any():
                 continue
             tex = _surface_texture(

@@ -33,6 +33,8 @@ class ClockConfig:
     drift_ppm: float = 80.0  # GAP8 oscillator error (+ = slow ticks)
     rearm_jitter_mean_ns: int = 40_000  # handler latency added to every re-arm
     start_tick: int = 0  # both counters start here after the reset pulse
+    stm32_offset: int = 0  # STM32 - GAP8 (its first RX1 sample read the floating pin wrong)
+    stm32_lost_ticks_ns: int = -1  # from here the STM32 counter is 2 behind (missed edge pair)
 
     @property
     def mean_period_ns(self) -> float:
@@ -101,8 +103,10 @@ class TickClock:
         reset pulse (as the firmware's logs do before ``tick_sync_done``), then restarts from 0.
         """
         boot = self._boots[self.stm32_epoch_at(t_ns)]
+        lost = 2 if 0 <= self.config.stm32_lost_ticks_ns <= t_ns else 0
         if boot.reboot_ns == 0:
-            return (self.config.start_tick + self.edges_until(t_ns)) & 0xFFFF_FFFF
+            base = self.config.start_tick + self.config.stm32_offset
+            return max(0, base + self.edges_until(t_ns) - lost) & 0xFFFF_FFFF
         if t_ns < boot.sync_ns:
             return 0
-        return (self.edges_until(t_ns) - boot.first_edge) & 0xFFFF_FFFF
+        return max(0, self.edges_until(t_ns) - boot.first_edge - lost) & 0xFFFF_FFFF

@@ -32,6 +32,7 @@ class Streams:
     clock: np.random.Generator
     gap8: np.random.Generator
     radio: np.random.Generator
+    link: np.random.Generator  # TCP-side faults
     tof_seed: int
     camera_seed: int
 
@@ -39,7 +40,7 @@ class Streams:
 def spawn_streams(scenario: str, seed: int) -> Streams:
     """The RNG streams for ``(scenario, seed)``: same inputs, same streams, on any machine."""
     root = np.random.SeedSequence([seed, zlib.crc32(scenario.encode())])
-    children = root.spawn(7)
+    children = root.spawn(8)
     gens = [np.random.default_rng(c) for c in children[:5]]
     return Streams(
         plan=gens[0],
@@ -47,6 +48,7 @@ def spawn_streams(scenario: str, seed: int) -> Streams:
         clock=gens[2],
         gap8=gens[3],
         radio=gens[4],
+        link=np.random.default_rng(children[7]),
         tof_seed=int(children[5].generate_state(1)[0]),
         camera_seed=int(children[6].generate_state(1)[0]),
     )
@@ -63,11 +65,16 @@ class Drone:
         self.flight = Flight(self.plan, self.streams.flight)
         self.tof = Tof(self._true_range_m, self.streams.tof_seed)
         self.camera = Camera(self.plan.world, self.streams.camera_seed)
+        self.faults = faults
         self.clock = TickClock(
             ClockConfig(
                 drift_ppm=faults.drift_ppm,
                 rearm_jitter_mean_ns=int(faults.rearm_jitter_us * 1000),
                 start_tick=faults.tick_start,
+                stm32_offset=faults.stm32_tick_offset,
+                stm32_lost_ticks_ns=int(faults.stm32_lost_ticks_s * 1e9)
+                if faults.stm32_lost_ticks_s >= 0
+                else -1,
             ),
             self.streams.clock,
         )

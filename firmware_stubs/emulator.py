@@ -21,6 +21,8 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from firmware_stubs.crtp import LogPacket, Stm32, Stm32Config
 from firmware_stubs.drone import Drone
 from firmware_stubs.errors import EmulatorError
@@ -85,8 +87,21 @@ class Emulator:
             self._reboot_ns: int | None = int(faults.stm32_reboot_s * 1e9)
         else:
             self._reboot_ns = None
-        self.gap8 = Gap8(self.drone, Gap8Config(config.fps, faults.nina_order, faults.camera_drop))
+        self.gap8 = Gap8(
+            self.drone,
+            Gap8Config(
+                config.fps,
+                faults.nina_order,
+                faults.camera_drop,
+                final_4b_rate=faults.final_4b,
+                stall_at_ns=int(faults.camera_stall_s * 1e9) if faults.camera_stall_s >= 0 else -1,
+                stall_ns=faults.camera_stall_ms * 1_000_000,
+            ),
+        )
         self._radio_rng = self.drone.streams.radio
+        self._link_rng = self.drone.streams.link
+        self._held: LogPacket | None = None  # radio_reorder: a packet waiting for the next
+        self._close_at_ns = int(faults.tcp_close_s * 1e9) if faults.tcp_close_s >= 0 else None
         self.truth = Truth()
         self._stop = False
         self._selector = selectors.DefaultSelector()
@@ -194,6 +209,9 @@ class Emulator:
                 self.config.faults.stm32_reboot_ms * 1_000_000
             )
             self._reboot_ns = None
+        if self._close_at_ns is not None and now >= self._close_at_ns:
+            self._close_at_ns = None
+            self._drop_client()  # NINA loses the client mid-frame (aideck-stream.md §4.5)
         self.stm32.check_watchdog(time.monotonic_ns())
         for packet in self.stm32.due_log_packets(now):
             self._send_log(packet)
@@ -235,10 +253,21 @@ class Emulator:
         peer = self.stm32.peer
         if peer is None:
             return
-        if self.config.faults.radio_loss > 0 and (
-            self._radio_rng.random() < self.config.faults.radio_loss
-        ):
+        faults = self.config.faults
+        if faults.radio_loss > 0 and self._radio_rng.random() < faults.radio_loss:
             return
+        reorder = faults.radio_reorder
+        if reorder > 0 and self._held is None and self._radio_rng.random() < reorder:
+            self._held = packet
+            return
+        copies = 2 if faults.radio_dup > 0 and self._radio_rng.random() < faults.radio_dup else 1
+        for _ in range(copies):
+            self._send_and_record(packet, peer)
+        if self._held is not None:
+            held, self._held = self._held, None
+            self._send_and_record(held, peer)
+
+    def _send_and_record(self, packet: LogPacket, peer: tuple[str, int]) -> None:
         self._sendto(packet.data, peer)
         row: dict[str, object] = {
             "block": packet.block_id,
@@ -303,6 +332,12 @@ class Emulator:
             self._selector.modify(client.sock, events, "client")
         return True
 
+    def _pieces(self, data: bytes) -> list[bytes]:
+        rate = self.config.faults.tcp_split
+        if rate > 0 and self._link_rng.random() < rate:
+            return _split(data, self._link_rng)
+        return [data]
+
     def _deliver(self, write: Write) -> None:
         client = self._client
         if client is None:
@@ -310,17 +345,18 @@ class Emulator:
         if write.first:
             client.receiving_seq = write.seq
             client.frame_has_header = client.seen_header
-        if client.backlog:
-            client.backlog += write.data
-        else:
+        for piece in self._pieces(write.data):
+            if client.backlog:
+                client.backlog += piece
+                continue
             try:
-                sent = client.sock.send(write.data)  # one send() per NINA write
+                sent = client.sock.send(piece)  # one send() per NINA write
             except (BlockingIOError, InterruptedError):
                 sent = 0
             except OSError:
                 self._drop_client()
                 return
-            client.backlog += write.data[sent:]
+            client.backlog += piece[sent:]
         if len(client.backlog) > MAX_CLIENT_BACKLOG_BYTES:
             self._drop_client()
             return
@@ -330,6 +366,15 @@ class Emulator:
             client.seen_header = True
         if write.last and write.truth is not None and client.receiving_seq == write.seq:
             self.truth.frames.append(_frame_row(write.truth, client.frame_has_header))
+
+
+def _split(data: bytes, rng: np.random.Generator) -> list[bytes]:
+    """Cut one write into 2-4 pieces at random offsets (the tcp_split fault)."""
+    n = int(rng.integers(2, 5))
+    if len(data) < n:
+        return [data]
+    cuts = sorted({int(c) for c in rng.integers(1, len(data), n - 1)})
+    return [data[a:b] for a, b in zip([0, *cuts], [*cuts, len(data)], strict=True)]
 
 
 def _frame_row(truth: FrameTruth, has_header: bool) -> dict[str, object]:

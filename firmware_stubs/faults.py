@@ -29,6 +29,15 @@ class Faults:
     rearm_jitter_us: float = 40.0  # mean extra delay of each 15 ms re-arm
     stm32_drift_ppm: float = -25.0  # STM32 crystal error (log schedule)
     boot_ms: int = 100  # process start -> the GPIO reset pulse (tick 0)
+    radio_dup: float = 0.0  # probability that a LOGDATA packet is sent twice
+    radio_reorder: float = 0.0  # probability that a LOGDATA packet is held back behind the next
+    stm32_tick_offset: int = 0  # constant STM32 - GAP8 counter offset (RX1 sampled floating)
+    stm32_lost_ticks_s: float = -1.0  # at this second the starved STM32 poll misses 2 edges
+    tcp_split: float = 0.0  # probability that a NINA write reaches TCP as 2-4 smaller sends
+    final_4b: float = 0.0  # probability of a 4-B final chunk: NINA drops the 12-B packet
+    camera_stall_s: float = -1.0  # the GAP8 camera freezes at this second (ticks go on)
+    camera_stall_ms: int = 1500  # for this long
+    tcp_close_s: float = -1.0  # the NINA drops the TCP client at this second (mid-frame)
 
 
 FAULT_HELP: dict[str, str] = {
@@ -43,7 +52,19 @@ FAULT_HELP: dict[str, str] = {
     "rearm_jitter_us": "mean extra delay of each 15 ms re-arm, µs",
     "stm32_drift_ppm": "STM32 crystal error in ppm (the log schedule)",
     "boot_ms": "process start -> the GPIO reset pulse (tick 0), simulated ms",
+    "radio_dup": "probability that a LOGDATA packet is sent twice",
+    "radio_reorder": "probability that a LOGDATA packet is held back and sent after the next",
+    "stm32_tick_offset": "constant STM32 minus GAP8 counter offset (RX1 sampled while floating)",
+    "stm32_lost_ticks_s": "at this second the starved STM32 poll task misses 2 edges for good",
+    "tcp_split": "probability that a NINA write reaches TCP as 2-4 smaller send() calls",
+    "final_4b": "probability of a 4-B final chunk: NINA's size != 12 filter drops it (frame merge)",
+    "camera_stall_s": "the GAP8 camera freezes at this second; ticks keep running; <0 = never",
+    "camera_stall_ms": "how long the camera freeze lasts, simulated ms",
+    "tcp_close_s": "the NINA drops its TCP client at this second, mid-frame; <0 = never",
 }
+
+
+PROBABILITIES = ("camera_drop", "radio_loss", "radio_dup", "radio_reorder", "tcp_split", "final_4b")
 
 
 def describe_faults() -> list[tuple[str, str, str]]:
@@ -78,7 +99,7 @@ def parse_faults(items: Iterable[str]) -> Faults:
                 value = float(raw)
         except ValueError as err:
             raise EmulatorError(f"bad value in fault {item!r}: {err}") from err
-        if name in ("camera_drop", "radio_loss") and not 0.0 <= float(value) <= 1.0:
+        if name in PROBABILITIES and not 0.0 <= float(value) <= 1.0:
             raise EmulatorError(f"fault {item!r} is a probability; give a value in [0, 1]")
         faults = replace(faults, **{name: value})  # type: ignore[arg-type]
     return faults

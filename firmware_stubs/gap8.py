@@ -73,6 +73,9 @@ class Gap8Config:
     fps: float = NOMINAL_FPS
     nina_order: NinaOrder = NinaOrder.A
     drop_rate: float = 0.0
+    final_4b_rate: float = 0.0  # fault: a 4-B final chunk, whose 12-B packet NINA drops
+    stall_at_ns: int = -1  # fault: the camera freezes here ...
+    stall_ns: int = 0  # ... for this long
 
 
 class Gap8:
@@ -119,6 +122,12 @@ class Gap8:
         self.header = encoded.header
         chunks = split_chunks(len(encoded.entropy), self._rng)
         dropped = self._rng.random() < self.config.drop_rate
+        nina_drops_final = False
+        if self.config.final_4b_rate > 0 and self._rng.random() < self.config.final_4b_rate:
+            # aideck-stream.md §4.3: final chunk of 4 B + 8 B tick = 12 B, which NINA's
+            # `size != 12` filter takes for a transport header: final, footer, header vanish
+            chunks = [*split_chunks(len(encoded.entropy) - 4, self._rng), 4]
+            nina_drops_final = True
         t = start_ns + capture.exposure_ns + READOUT_NS
         writes: list[tuple[int, bytes, bool]] = []
         offset = 0
@@ -133,6 +142,8 @@ class Gap8:
         nina = (
             [JPEG_EOI, final] if self.config.nina_order == NinaOrder.A else [final, JPEG_EOI]
         ) + [encoded.header]
+        if nina_drops_final:
+            nina = []
         for i, data in enumerate(nina):
             writes.append((t + (i + 1) * NINA_WRITE_NS, data, i == len(nina) - 1))
         state = drone.flight.state_at(mid_ns)
@@ -155,10 +166,17 @@ class Gap8:
             jpeg_bytes=len(jpeg),
             jpeg_crc32=_crc32(jpeg),
         )
-        end_ns = writes[-1][0]
+        end_ns = writes[-1][0] if writes else latch_ns
         jitter = int(self._rng.normal(0.0, 1.5e6))
         self._next_capture_ns = max(start_ns + self._period_ns + jitter, end_ns + 1_000_000)
+        stall = self.config.stall_at_ns
+        if 0 <= stall <= self._next_capture_ns and start_ns < stall + self.config.stall_ns:
+            self._next_capture_ns = max(self._next_capture_ns, stall + self.config.stall_ns)
         if dropped:
+            return
+        if nina_drops_final:  # the chunks went out; the frame never completes
+            for when, data, _ in writes:
+                self._pending.append(Write(when, data, seq, False, False, False, None))
             return
         last = len(writes) - 1
         for i, (when, data, is_header) in enumerate(writes):

@@ -33,20 +33,12 @@ class RunningEmulator:
         return self.proc.wait(timeout=timeout_s)
 
 
-def start_emulator(tmp_path: Path, *args: str) -> RunningEmulator:
+def start_emulator(tmp_path: Path, *args: str, via_root: bool = False) -> RunningEmulator:
+    """``python -m firmware_stubs`` (fast start), or the real ``dronet-collect emulate``."""
     truth = tmp_path / "truth"
+    command = [str(SCRIPT), "emulate"] if via_root else [sys.executable, "-m", "firmware_stubs"]
     proc = subprocess.Popen(
-        [
-            str(SCRIPT),
-            "emulate",
-            "--radio-port",
-            "0",
-            "--camera-port",
-            "0",
-            "--truth",
-            str(truth),
-            *args,
-        ],
+        [*command, "--radio-port", "0", "--camera-port", "0", "--truth", str(truth), *args],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,
@@ -66,8 +58,8 @@ def start_emulator(tmp_path: Path, *args: str) -> RunningEmulator:
 def emulator_factory(tmp_path: Path) -> Iterator[object]:
     started: list[RunningEmulator] = []
 
-    def factory(*args: str) -> RunningEmulator:
-        emu = start_emulator(tmp_path / f"run{len(started)}", *args)
+    def factory(*args: str, via_root: bool = False) -> RunningEmulator:
+        emu = start_emulator(tmp_path / f"run{len(started)}", *args, via_root=via_root)
         started.append(emu)
         return emu
 

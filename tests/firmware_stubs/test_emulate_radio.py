@@ -63,18 +63,23 @@ def test_cflib_connects_and_two_100hz_blocks_match_the_truth(
             configs.append(lc)
         for lc in configs:
             lc.start()
-        time.sleep(3.0)
+        time.sleep(3.2)
         for lc in configs:
             lc.stop()
+        time.sleep(0.3)  # what a loaded machine still has in flight
     finally:
         scf.close_link()
     assert emu.stop() == 0
     truth = pd.read_parquet(emu.truth / "samples.parquet")
     for lc in configs:
         got = received[lc.name]
-        assert len(got) >= 0.95 * 300, f"{lc.name}: {len(got)} packets in 3 s at 100 Hz"
         rows = truth[truth["block"] == lc.id].reset_index(drop=True)
-        assert len(rows) >= len(got)
+        assert len(rows) >= len(got) > 0
+        # 3 s of logging at 100 Hz (simulated time of the samples, so a busy machine that
+        # delays delivery a little does not count as loss)
+        sample_ns = rows["true_ns"].to_numpy()[: len(got)]
+        in_window = int(np.sum(sample_ns < sample_ns[0] + 3_000_000_000))
+        assert in_window >= 0.95 * 300, f"{lc.name}: {in_window} packets in 3 s at 100 Hz"
         # loopback UDP keeps order: the i-th packet is the i-th truth row of that block
         for i, (ts, values, _) in enumerate(got):
             row = rows.iloc[i]

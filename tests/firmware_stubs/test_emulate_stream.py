@@ -17,11 +17,15 @@ pytestmark = pytest.mark.slow
 MEAN_TICK_S = (15e6 * (1 + 80e-6) + 40e3) * 1e-9
 
 
-@pytest.mark.parametrize("order", ["A", "B"])
+@pytest.mark.parametrize(("order", "split"), [("A", 0.0), ("B", 0.3)])
 def test_client_reassembles_valid_jpegs_with_increasing_ticks(
-    emulator_factory: Callable[..., RunningEmulator], order: str
+    emulator_factory: Callable[..., RunningEmulator], order: str, split: float
 ) -> None:
-    emu = emulator_factory("--time-scale", "3", "--fault", f"nina_order={order}")
+    # order B also runs with tcp_split: NINA writes cut into smaller sends change nothing for
+    # a client with a carry-over buffer
+    emu = emulator_factory(
+        "--time-scale", "3", "--fault", f"nina_order={order}", "--fault", f"tcp_split={split}"
+    )
     frames = receive_frames(emu.camera_port, order, seconds=2.5)
     assert emu.stop() == 0
     assert len(frames) >= 50, len(frames)  # ~7.5 s simulated at 10 frame/s
@@ -32,21 +36,14 @@ def test_client_reassembles_valid_jpegs_with_increasing_ticks(
     assert np.all(np.diff(ticks) > 0)
     rate_hz = (len(ticks) - 1) / ((ticks[-1] - ticks[0]) * MEAN_TICK_S)
     assert rate_hz == pytest.approx(10.0, rel=0.10)
+    # at time-scale 3 the ticks run 3x the clock model's rate against the host clock
+    rate = robust_rate(ticks.tolist(), [f.host_ns for f in frames])
+    assert rate == pytest.approx(3.0 / MEAN_TICK_S, rel=0.01)
     # every reassembled frame is byte-identical to what the emulator sent
     truth = pd.read_parquet(emu.truth / "frames.parquet").set_index("tick")
     for frame in frames:
         assert zlib.crc32(frame.jpeg) == truth.loc[frame.tick, "jpeg_crc32"]
         assert len(frame.jpeg) == truth.loc[frame.tick, "jpeg_bytes"]
-
-
-def test_ticks_run_k_times_faster_at_time_scale_k(
-    emulator_factory: Callable[..., RunningEmulator],
-) -> None:
-    emu = emulator_factory("--time-scale", "3")
-    frames = receive_frames(emu.camera_port, "A", seconds=3.0)
-    assert emu.stop() == 0
-    rate = robust_rate([f.tick for f in frames], [f.host_ns for f in frames])
-    assert rate == pytest.approx(3.0 / MEAN_TICK_S, rel=0.01)
 
 
 def test_same_scenario_and_seed_give_byte_identical_frames(
@@ -61,16 +58,14 @@ def test_same_scenario_and_seed_give_byte_identical_frames(
     common = set(runs[0]) & set(runs[1])
     assert len(common) >= 30
     assert all(runs[0][t] == runs[1][t] for t in common)
-    other = emulator_factory("--scenario", "u-turn", "--seed", "12", "--time-scale", "3")
-    frames = receive_frames(other.camera_port, "A", seconds=1.5)
-    assert other.stop() == 0
-    assert sum(runs[0].get(f.tick) == f.jpeg for f in frames) == 0
+    # (another seed gives other bytes: tests/firmware_stubs/test_world.py, without sockets)
 
 
 def test_duration_writes_the_truth_and_exits_0(
     emulator_factory: Callable[..., RunningEmulator],
 ) -> None:
-    emu = emulator_factory("--duration", "2", "--time-scale", "3")
+    # through the root command, as the other stages start it (interface contract 1)
+    emu = emulator_factory("--duration", "2", "--time-scale", "3", via_root=True)
     frames = receive_frames(emu.camera_port, "A", seconds=1.5)
     assert emu.proc.wait(timeout=20) == 0
     truth = pd.read_parquet(emu.truth / "frames.parquet")
