@@ -169,9 +169,9 @@ def _limitations(outcome: BuildOutcome, shares: dict[str, float]) -> str:
             f"{unmatched} unmatched and {bad} undecodable frames were dropped before labelling."
         )
     items.append(
-        f"{invalid} kept frames have an invalid range reading (status not in "
-        f"{list(outcome.config.collision.valid_statuses)}); they are labelled collision 0 and "
-        "flagged `range_valid = false`."
+        f"{invalid} labelled frames (before balancing) have an invalid range reading (status "
+        f"not in {list(outcome.config.collision.valid_statuses)}); they are labelled "
+        "collision 0 and flagged `range_valid = false`."
     )
     if outcome.config.split.method is SplitMethod.TEMPORAL:
         items.append(

@@ -15,7 +15,7 @@ from typer.testing import CliRunner
 
 from collector.cli import app
 from labeling.build import build_dataset
-from labeling.config import BalanceConfig, BuildConfig
+from labeling.config import BalanceConfig, BuildConfig, parse_config
 from labeling.dataset_schema import FRAME_SCHEMA
 from labeling.jpeg import decode_gray
 from schemas import topics
@@ -262,6 +262,20 @@ def test_failure_midway_leaves_nothing(sessions: Path, tmp_path: Path) -> None:
     (source / "zz.mcap").write_bytes(b"junk" * 100)
     out = tmp_path / "ds"
     assert "zz.mcap" in _bad(["build", str(source), "--out", str(out)], out)
+
+
+def test_temporal_split_puts_every_flight_in_all_three_splits(
+    sessions: Path, tmp_path: Path
+) -> None:
+    config = parse_config("[split]\nmethod = 'temporal'\n[augment]\nenabled = false\n")
+    build_dataset(sessions, tmp_path / "ds", config, workers=1, show_progress=False)
+    table = _read(tmp_path / "ds")
+    assert (table.groupby("acquisition_id", observed=True)["split"].nunique() == 3).all()
+    manifest = json.loads((tmp_path / "ds" / "manifest.json").read_text())
+    assert manifest["split"]["method"] == "temporal"
+    shares = manifest["split"]["fractions_achieved"]
+    # per-bin blocks of a few frames each round towards valid (n=5: 3 train, 1 valid, 1 test)
+    assert abs(shares["train"] - 0.7) < 0.12 and abs(shares["test"] - 0.2) < 0.12
 
 
 def test_yaw_zero_share_after_balancing_is_the_target(sessions: Path, tmp_path: Path) -> None:
