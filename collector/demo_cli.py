@@ -20,7 +20,7 @@ def demo(
     duration: Annotated[float, typer.Option(min=1.0, help="Simulated seconds per flight.")] = 30.0,
     time_scale: Annotated[
         float, typer.Option(min=0.1, help="Simulated time runs K x faster.")
-    ] = 4.0,
+    ] = 2.0,
     parallel: Annotated[int, typer.Option(min=1, help="Flights recorded at the same time.")] = 2,
     seed: Annotated[int, typer.Option(help="Seed of the flights and of the build.")] = 0,
     workers: Annotated[int, typer.Option(min=1, help="Build worker processes.")] = 2,
