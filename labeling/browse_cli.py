@@ -61,7 +61,7 @@ def browse(
     Keys: A/D previous/next, Q/E -/+10 frames, space play/pause, C toggle collision,
     X delete/undelete (Ctrl+K lists them).
     """
-    source = open_source(path, sessions, load_config(config, None))
+    source = open_source(path, sessions, load_config(config, None), show_progress=True)
     if host != LOOPBACK:
         typer.echo(f"warning: serving on {host!r}, reachable from other machines", err=True)
     stop = threading.Event()

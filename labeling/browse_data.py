@@ -25,10 +25,17 @@ from numpy.typing import NDArray
 
 from labeling.browse_state import SequenceInfo, SequenceTrack
 from labeling.browse_state import timeline as bs_timeline
+from labeling.build import make_progress
 from labeling.config import BuildConfig
 from labeling.errors import BrowseError, DatasetError
 from labeling.labels import YAW_SOURCE_COLUMNS, collision_labels, yaw_rate_labels
-from labeling.load import Acquisition, iter_jpegs, load_recordings, overrides_path
+from labeling.load import (
+    Acquisition,
+    find_recordings,
+    iter_jpegs,
+    load_acquisition,
+    overrides_path,
+)
 from schemas.acquisition import Characteristics
 from schemas.errors import ConfigError
 from schemas.overrides import OVERRIDES_SUFFIX, Overrides, dump_overrides, parse_overrides
@@ -116,14 +123,23 @@ class RecordingsSource:
 
     Frame tables are read for every file up front (the list needs counts and metadata); the
     JPEGs of the open sequence are streamed into memory once when it opens, so stepping never
-    touches the file (a 5-minute acquisition is ~3000 frames, ~30 MB).
+    touches the file (a 5-minute acquisition is ~3000 frames, ~6 MB).
     """
 
-    def __init__(self, directory: Path, config: BuildConfig | None = None) -> None:
+    def __init__(
+        self, directory: Path, config: BuildConfig | None = None, *, show_progress: bool = False
+    ) -> None:
         try:
-            self._acquisitions = {a.acquisition_id: a for a in load_recordings(directory)}
+            paths = find_recordings(directory)
+            with make_progress(show_progress) as progress:
+                task = progress.add_task("read recordings", total=len(paths))
+                acquisitions = []
+                for path in paths:
+                    acquisitions.append(load_acquisition(path))
+                    progress.advance(task)
         except DatasetError as err:
             raise BrowseError(str(err)) from err
+        self._acquisitions = {a.acquisition_id: a for a in acquisitions}
         self._config = config or BuildConfig()
         self._loaded: dict[str, _Loaded] = {}
 
@@ -247,7 +263,13 @@ class DatasetSource:
             )
             meta_columns = [
                 c
-                for c in ("acquisition_id", "frame_seq", "augmentation", *_CHARACTERISTICS)
+                for c in (
+                    "acquisition_id",
+                    "frame_seq",
+                    "augmentation",
+                    "split",
+                    *_CHARACTERISTICS,
+                )
                 if c in self._dataset.schema.names
             ]
             table = self._dataset.to_table(columns=meta_columns)
@@ -266,9 +288,13 @@ class DatasetSource:
         for acquisition_id, rows in frame.groupby("acquisition_id", sort=True):
             first = rows.iloc[0]
             record = {c: str(first[c]) for c in _CHARACTERISTICS if c in rows}
+            splits = sorted({str(v) for v in rows["split"]}) if "split" in rows else []
             infos.append(
                 SequenceInfo(
-                    str(acquisition_id), _characteristics(record, root), int(rows.shape[0])
+                    str(acquisition_id),
+                    _characteristics(record, root),
+                    int(rows.shape[0]),
+                    split="/".join(splits),
                 )
             )
         self._infos = tuple(infos)
@@ -382,7 +408,11 @@ def _manifest_dir(root: Path) -> Path | None:
 
 
 def open_source(
-    path: Path, sessions_dir: Path | None = None, config: BuildConfig | None = None
+    path: Path,
+    sessions_dir: Path | None = None,
+    config: BuildConfig | None = None,
+    *,
+    show_progress: bool = False,
 ) -> SequenceSource:
     """A recordings directory (``*.mcap`` in it) or a built dataset (``*.parquet`` below it).
 
@@ -392,7 +422,7 @@ def open_source(
             f"{str(path)!r} is not a directory; pass a directory of recordings or a dataset"
         )
     if any(path.glob(f"*{MCAP_SUFFIX}")):
-        return RecordingsSource(path, config)
+        return RecordingsSource(path, config, show_progress=show_progress)
     if any(path.rglob("*.parquet")):
         return DatasetSource(path, sessions_dir)
     raise BrowseError(

@@ -38,6 +38,7 @@ class SequenceInfo:
     acquisition_id: str  # the MCAP file stem
     characteristics: Characteristics
     n_frames: int
+    split: str = ""  # a dataset's split ("train"...), "" for a recording
 
 
 @dataclass(frozen=True, slots=True)

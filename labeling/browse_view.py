@@ -368,6 +368,7 @@ class BrowseApp:
             f"**{track.acquisition_id}** · {c.scenario} · path {c.path} · obstacles "
             f"{c.obstacles} · light {c.light} · {c.height_m} m  \n"
             f"{len(track)} frames at {bs.recorded_rate_hz(track.timeline_ns):.1f} fps · "
+            + (f"split {info.split} · " if info.split else "")
             + (f"edits → `{sidecar.name}`" if sidecar is not None else "read-only")
         )
         lo, hi = bs.fixed_range(track.range_mm, 0.0, 4000.0)

@@ -116,6 +116,7 @@ def test_dataset_source_lists_original_frames_and_is_read_only_without_sessions(
     infos = {s.acquisition_id: s for s in source.sequences()}
     assert infos["a1"].n_frames == 2 and infos["b2"].n_frames == 3
     assert str(infos["b2"].characteristics.scenario) == "outdoor"
+    assert (infos["a1"].split, infos["b2"].split) == ("train", "test")
     track = source.track("a1")
     assert track.frame_seq.tolist() == [0, 1]
     assert track.collision.tolist() == [1, 0]
