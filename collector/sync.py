@@ -711,6 +711,10 @@ class SyncEngine:
                 if f.state_epoch == ep.index and f.status == _Status.PLACED:
                     oldest = min(oldest, f.latch_ns)
             floor = oldest - latency - cfg.max_gap_ns - 4 * cfg.nominal_tick_ns
+            if self._latency is None:
+                # the latency fit reads the whole calibration window (bounded by
+                # latency_window_frames): pruning it would change its float sums
+                floor = -math.inf
             for b, rows in ep.refined.items():
                 if rows and rows[0][0] < floor:
                     for r in rows:
