@@ -292,18 +292,18 @@ class StreamDecoder:
         (tick,) = struct.unpack("<Q", trailer)
         status = self._tick_status(tick)
         jpeg = self._header.data + entropy + JPEG_EOI
-        decodes = _MARKER_IN_ENTROPY.search(entropy) is None and self._validate(
-            jpeg, self._header.width, self._header.height
-        )
-        if not decodes:
-            status = FrameStatus.UNDECODABLE
-        elif headerless:
+        scan = ScanResult.UNSUPPORTED
+        if headerless and _MARKER_IN_ENTROPY.search(entropy) is None:
             # a connection may begin mid-frame: OpenCV would "decode" the fragment silently
+            # (and print libjpeg's warning), so walk its Huffman codes first
             scan = scan_entropy(self._header.data, entropy)
-            if scan in (ScanResult.SHORT, ScanResult.INVALID):
-                status, jpeg = FrameStatus.TRUNCATED, b""
-            elif scan is ScanResult.EXTRA:
-                status = FrameStatus.UNDECODABLE
+        if scan in (ScanResult.SHORT, ScanResult.INVALID):
+            status, jpeg = FrameStatus.TRUNCATED, b""
+        elif scan is ScanResult.EXTRA or not (
+            _MARKER_IN_ENTROPY.search(entropy) is None
+            and self._validate(jpeg, self._header.width, self._header.height)
+        ):
+            status = FrameStatus.UNDECODABLE
         self._counts.add(status.value)
         return [self._make(tick, status, jpeg, host_ns, order, headerless)]
 
