@@ -31,6 +31,7 @@ from schemas.wire import LogBlockSpec
 
 BACKOFF_START_S = 0.2
 BACKOFF_MAX_S = 2.0
+HANDSHAKE_STALL_S = 3.0  # no packet for this long during the TOC download: start over
 _CAUSE = re.compile(r"Exception:\s*(.+)")
 _drivers_ready = threading.Lock()
 
@@ -83,21 +84,34 @@ class _Link:
         self.cf.connected.add_callback(lambda _uri: self.connected.set())
         self.cf.connection_failed.add_callback(self._failed)
         self.cf.connection_lost.add_callback(self._failed)
+        self.packets = 0
+        self.cf.packet_received.add_callback(self._packet)
+        self._last_packet_s = time.monotonic()
+
+    def _packet(self, _packet: object) -> None:
+        self.packets += 1
+        self._last_packet_s = time.monotonic()
 
     def _failed(self, _uri: str, message: str) -> None:
         self.error = _cause(str(message))
         self.ended.set()
 
     def open(self, timeout_s: float, stop: threading.Event) -> bool:
-        """True once connected; False on failure, on ``stop`` or when ``timeout_s`` passes."""
+        """True once connected; False on failure, on ``stop``, when ``timeout_s`` passes, or
+        when the handshake stalls for HANDSHAKE_STALL_S (cflib never resends over UDP: one lost
+        reply would hang it for ever, so a fresh attempt is the only way on)."""
+        self._last_packet_s = time.monotonic()
         self.cf.open_link(self.uri)
         deadline = time.monotonic() + timeout_s
         while not self.connected.is_set() and not self.ended.is_set():
-            left = deadline - time.monotonic()
-            if left <= 0 or stop.is_set():
+            now = time.monotonic()
+            if now >= deadline or stop.is_set():
                 self.error = self.error or "no answer"
                 return False
-            self.connected.wait(min(left, 0.05))
+            if now - self._last_packet_s > HANDSHAKE_STALL_S:
+                self.error = f"handshake stalled after {self.packets} packets"
+                return False
+            self.connected.wait(min(deadline - now, 0.05))
         return self.connected.is_set() and not self.ended.is_set()
 
     def close(self) -> None:
