@@ -78,8 +78,7 @@ def main() -> None:
     for name, fps_in, rows_out, seconds in rows:
         print(f"{name:46s} {fps_in:12.0f} {rows_out:11.0f} {seconds:8.2f}")
     self_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    child_mb = resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024
-    print(f"peak RSS: this process {self_mb:.0f} MB, largest worker {child_mb:.0f} MB")
+    print(f"peak RSS of this process (1-worker build runs in it): {self_mb:.0f} MB")
     print(
         f"build (2 workers) reaches {rows[1][1] / rows[2][1]:.0%} of the single-core decode+encode "
         "bound (the rest: MCAP parsing, labelling, Parquet, process start-up)"

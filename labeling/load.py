@@ -36,6 +36,7 @@ from schemas.errors import ConfigError
 from schemas.overrides import OVERRIDES_SUFFIX, Overrides, parse_overrides
 
 MCAP_SUFFIX = ".mcap"
+RESYNC_SUFFIX = ".resync.mcap"  # `dronet-collect resync NAME.mcap` writes NAME.resync.mcap
 REQUIRED_TOPICS = (topics.CAMERA_IMAGE, topics.CAMERA_FRAME)
 
 # Columns of Acquisition.frames, in order. Nullable integers (pandas Int64) where /sync/match
@@ -81,8 +82,20 @@ class Acquisition:
         return topics.META_EMULATOR in self.metadata
 
 
+def acquisition_id_of(recording: Path) -> str:
+    """The file stem, without the ``.resync`` that ``dronet-collect resync`` adds."""
+    name = recording.name
+    if name.endswith(RESYNC_SUFFIX):
+        return name[: -len(RESYNC_SUFFIX)]
+    return recording.stem
+
+
 def find_recordings(path: Path) -> list[Path]:
-    """The ``*.mcap`` files of a directory (sorted), or ``[path]`` for a single file."""
+    """The ``*.mcap`` files of a directory (sorted), or ``[path]`` for a single file.
+
+    When both ``NAME.mcap`` and ``NAME.resync.mcap`` are there, the resynchronised one stands
+    for acquisition ``NAME`` (build told the user to make it).
+    """
     if not path.exists():
         raise DatasetError(
             f"no such file or directory {str(path)!r}; pass a directory of recordings"
@@ -90,6 +103,8 @@ def find_recordings(path: Path) -> list[Path]:
     if path.is_file():
         return [path]
     found = sorted(p for p in path.iterdir() if p.suffix == MCAP_SUFFIX and p.is_file())
+    resynced = {acquisition_id_of(p) for p in found if p.name.endswith(RESYNC_SUFFIX)}
+    found = [p for p in found if p.name.endswith(RESYNC_SUFFIX) or p.stem not in resynced]
     if not found:
         raise DatasetError(
             f"no recordings (*.mcap) in {str(path)!r}; record some with `dronet-collect record`"
@@ -139,7 +154,8 @@ def check_channels(summary: Summary, path: Path) -> None:
     if topics.SYNC_MATCH not in present:
         raise DatasetError(
             f"recording {str(path)!r} has no {topics.SYNC_MATCH} channel (frames not matched to "
-            f"the drone state); run `dronet-collect resync {path}` first"
+            f"the drone state); run `dronet-collect resync {path}` first (build then uses the "
+            f"{acquisition_id_of(path)}.resync.mcap it writes)"
         )
 
 
@@ -190,7 +206,7 @@ def load_acquisition(path: Path, *, with_states: bool = False) -> Acquisition:
     except ConfigError as err:
         raise DatasetError(f"recording {str(path)!r}: {err}") from err
     return Acquisition(
-        acquisition_id=path.stem,
+        acquisition_id=acquisition_id_of(path),
         path=path,
         characteristics=characteristics,
         metadata=metadata,
@@ -235,8 +251,8 @@ def _frame_table(
 
 
 def overrides_path(recording: Path) -> Path:
-    """``<dir>/<id>.overrides.json`` beside ``<dir>/<id>.mcap``."""
-    return recording.with_name(recording.stem + OVERRIDES_SUFFIX)
+    """``<dir>/<id>.overrides.json`` beside ``<dir>/<id>.mcap`` (or ``<id>.resync.mcap``)."""
+    return recording.with_name(acquisition_id_of(recording) + OVERRIDES_SUFFIX)
 
 
 def load_overrides(recording: Path) -> Overrides | None:
@@ -248,10 +264,10 @@ def load_overrides(recording: Path) -> Overrides | None:
         overrides = parse_overrides(sidecar.read_text(), source=str(sidecar))
     except ConfigError as err:
         raise DatasetError(f"{err}; fix or delete the file") from err
-    if overrides.acquisition_id != recording.stem:
+    if overrides.acquisition_id != acquisition_id_of(recording):
         raise DatasetError(
             f"overrides file {str(sidecar)!r} is for acquisition "
-            f"{overrides.acquisition_id!r}, not {recording.stem!r}; fix or delete it"
+            f"{overrides.acquisition_id!r}, not {acquisition_id_of(recording)!r}; fix or delete it"
         )
     return overrides
 

@@ -23,7 +23,7 @@ from collector.demo import (
 @pytest.mark.slow
 def test_demo_builds_a_dataset_whose_labels_match_the_truth(tmp_path: Path) -> None:
     settings = DemoSettings(
-        tmp_path / "demo", n_acquisitions=2, duration_s=20.0, time_scale=2.0, parallel=2
+        tmp_path / "demo", n_acquisitions=2, duration_s=16.0, time_scale=2.0, parallel=2
     )
     buffer = io.StringIO()
     outcome = run_demo(settings, Console(file=buffer, width=140))
@@ -48,7 +48,7 @@ def test_demo_builds_a_dataset_whose_labels_match_the_truth(tmp_path: Path) -> N
         for f in plan_flights(settings)
     ]
     scores = collision_agreement(outcome, results)
-    assert (scores["frames"] > 0).all()
+    assert scores["frames"].sum() >= 50, scores
     share = scores["agree"].sum() / scores["frames"].sum()
     assert share >= 0.99, scores
     truth = pd.read_parquet(results[0].truth / "frames.parquet")

@@ -129,3 +129,16 @@ def test_overrides_for_another_acquisition_is_an_error(tmp_path: Path) -> None:
     with pytest.raises(DatasetError) as err:
         load_acquisition(path)
     assert "'other'" in _one_line(err)
+
+
+def test_a_resynced_recording_stands_for_its_original(tmp_path: Path) -> None:
+    write_acquisition(tmp_path, "acq0", n_frames=5, omit_topics=[topics.SYNC_MATCH])
+    resynced = write_acquisition(tmp_path, "acq0.resync", n_frames=5).path
+    write_acquisition(tmp_path, "acq1", n_frames=5)
+    assert find_recordings(tmp_path) == [resynced, tmp_path / "acq1.mcap"]
+    (tmp_path / "acq0.overrides.json").write_text(
+        dump_overrides(Overrides("acq0", {1: FrameEdit(deleted=True)}))
+    )
+    acq = load_acquisition(resynced)
+    assert acq.acquisition_id == "acq0"
+    assert acq.overrides is not None and 1 in acq.overrides.frames
