@@ -13,6 +13,7 @@ import pytest
 
 from labeling.browse_data import RecordingsSource, open_source
 from labeling.browse_view import BrowseApp
+from labeling.load import load_acquisition
 from schemas.overrides import parse_overrides
 from schemas.wire import IMAGE_HEIGHT, IMAGE_WIDTH
 
@@ -72,6 +73,14 @@ def test_browse_a_flight_recorded_from_the_emulator(tmp_path: Path) -> None:
     # (seen: -32.5 ms for the last frame), which is why playback uses the host clock.
     assert np.all(np.diff(track.t_exposure_ns[matched]) > 0)
     assert track.has_pose and (track.collision >= 0).any()
+    # Every frame shows its own image: the byte size /camera/frame recorded for that seq.
+    # (Frames received in one recv share a log_time; pairing by log_time alone swaps them.)
+    recorded = load_acquisition(tmp_path / "flight.mcap").frames
+    size_of = dict(
+        zip(recorded["frame_seq"].tolist(), recorded["size_bytes"].tolist(), strict=True)
+    )
+    shown = [len(source.jpeg("flight", i)) for i in range(len(track))]
+    assert shown == [size_of[int(seq)] for seq in track.frame_seq]
     for index in (0, len(track) - 1):
         gray = cv2.imdecode(np.frombuffer(source.jpeg("flight", index), np.uint8), 0)
         assert gray is not None and gray.shape == (IMAGE_HEIGHT, IMAGE_WIDTH)
