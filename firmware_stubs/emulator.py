@@ -102,6 +102,8 @@ class Emulator:
         self._link_rng = self.drone.streams.link
         self._held: LogPacket | None = None  # radio_reorder: a packet waiting for the next
         self._close_at_ns = int(faults.tcp_close_s * 1e9) if faults.tcp_close_s >= 0 else None
+        self._radio_down_until_ns: int | None = None
+        self._radio_port = config.radio_port
         self.truth = Truth()
         self._stop = False
         self._selector = selectors.DefaultSelector()
@@ -205,10 +207,15 @@ class Emulator:
     def _tick(self, now: int) -> None:
         if self._reboot_ns is not None and now >= self._reboot_ns:
             # the STM32 reboots: no log packets for a while, then its counter restarts (clock)
-            self.stm32.rebooting_until_ns = self._reboot_ns + (
-                self.config.faults.stm32_reboot_ms * 1_000_000
-            )
+            back_ns = self._reboot_ns + self.config.faults.stm32_reboot_ms * 1_000_000
+            self.stm32.rebooting_until_ns = back_ns
             self._reboot_ns = None
+            if self.config.faults.stm32_reboot_drops_link:
+                self._radio_down_until_ns = back_ns
+                self._take_radio_down()
+        if self._radio_down_until_ns is not None and now >= self._radio_down_until_ns:
+            self._radio_down_until_ns = None
+            self._bring_radio_up()
         if self._close_at_ns is not None and now >= self._close_at_ns:
             self._close_at_ns = None
             self._drop_client()  # NINA loses the client mid-frame (aideck-stream.md §4.5)
@@ -217,6 +224,20 @@ class Emulator:
             self._send_log(packet)
         for write in self.gap8.pop_due(now):
             self._deliver(write)
+
+    def _take_radio_down(self) -> None:
+        """A real reboot loses the link: close the UDP port, so cflib's next datagram gets
+        ICMP port-unreachable and cflib reports the link lost (crtp-udp.md §2, Errors)."""
+        self._radio_port = self._udp.getsockname()[1]
+        with contextlib.suppress(KeyError, ValueError):
+            self._selector.unregister(self._udp)
+        self._udp.close()
+        self.stm32.blocks.clear()  # a fresh STM32 has no log blocks
+        self.stm32.peer = None
+
+    def _bring_radio_up(self) -> None:
+        self._udp = self._bind_udp(self._radio_port)
+        self._selector.register(self._udp, selectors.EVENT_READ, "udp")
 
     def _on_ready(self, what: str) -> None:
         if what == "udp":

@@ -109,3 +109,37 @@ def test_scan_probe_is_answered_without_adopting_the_prober(
         sock.send(b"\xfd\x00")  # LINKCTRL source: the magic string, zero padded
         assert sock.recv(64) == b"\xf1" + b"Bitcraze Crazyflie".ljust(30, b"\0")
     assert emu.stop() == 0
+
+
+def test_reboot_that_drops_the_link_is_seen_by_cflib_and_a_reconnect_works(
+    emulator_factory: Callable[..., RunningEmulator],
+) -> None:
+    from cflib.crazyflie.log import LogConfig
+
+    emu = emulator_factory(
+        "--fault", "stm32_reboot_s=1.5", "--fault", "stm32_reboot_drops_link=1",
+        "--fault", "stm32_reboot_ms=500",
+    )  # fmt: skip
+    scf, _ = _open(emu.radio_uri)
+    lost = threading.Event()
+    scf.cf.connection_lost.add_callback(lambda uri, msg: lost.set())
+    scf.cf.disconnected.add_callback(lambda uri: lost.set())
+    assert lost.wait(5.0), "cflib never noticed the reboot"
+    scf.close_link()
+    time.sleep(0.6)  # the STM32 is back after 500 ms
+    scf, _ = _open(emu.radio_uri)
+    ticks: list[int] = []
+    try:
+        lc = LogConfig("range", period_in_ms=10)
+        lc.add_variable("range.front")
+        lc.data_received_cb.add_callback(lambda ts, data, conf: ticks.append(ts))
+        scf.cf.log.add_config(lc)
+        lc.start()
+        time.sleep(1.0)
+    finally:
+        scf.close_link()
+    assert emu.stop() == 0
+    assert len(ticks) > 50
+    assert max(ticks) < 100  # the new epoch counts from 0 again (the GAP8's is near 150+)
+    truth = pd.read_parquet(emu.truth / "samples.parquet")
+    assert set(truth["epoch"]) == {1}

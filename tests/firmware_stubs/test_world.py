@@ -151,3 +151,15 @@ def test_cli_bad_fault_is_exit_2_one_line() -> None:
     result = runner.invoke(app, ["emulate", "--fault", "nina_order=C", "--radio-port", "0"])
     assert result.exit_code == 2
     assert len(result.output.strip().splitlines()) == 1 and "nina_order=C" in result.output
+
+
+def test_cli_port_in_use_is_exit_2_one_line() -> None:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
+        taken.bind(("127.0.0.1", 0))
+        port = taken.getsockname()[1]
+        result = runner.invoke(app, ["emulate", "--radio-port", str(port), "--camera-port", "0"])
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert len(lines) == 1 and f"127.0.0.1:{port}" in lines[0] and "--radio-port 0" in lines[0]
