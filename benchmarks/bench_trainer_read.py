@@ -1,0 +1,181 @@
+"""Trainer read: frames/s decoded to numpy from our Parquet dataset against the PULP-Dronet v3
+folder layout read the way its loader reads it. Target: >= 3x.
+
+Both sides hold the same images: ``dronet-collect build`` of 36 acquisitions (the 9 emulated
+flights of bench_build_scale.py, each replicated 4 times under new ids) and its
+``dronet-collect export --format pulp-dronet``, made once and cached under
+``benchmarks/cache/trainer-read/``. Each image ends as the network's input, a 200x200 uint8 array
+(PULP-Dronet's ``CenterCrop(200)``; augmented copies are 200x200 already).
+
+- baseline, PULP-Dronet (``utility.DronetDatasetV3``, read from pulp-platform/pulp-dronet, not
+  copied): per acquisition folder ``pd.read_csv(labels_partitioned.csv)``, then per image
+  ``open(path, 'rb')`` + ``PIL.Image.open`` + ``.load()``, then ``np.asarray`` and the crop;
+- ours: ``pyarrow.parquet.ParquetFile.iter_batches(columns=["image"])`` over
+  ``data/split=*/*.parquet`` and ``cv2.imdecode(..., IMREAD_GRAYSCALE)`` per image, then the crop.
+
+Single-threaded (a plain loop, as one ``DataLoader`` worker runs it), with 2 decoding threads
+on each side (cv2 and Pillow both release the GIL while decoding), and PULP-Dronet with 2
+worker processes (its ``DataLoader(num_workers=2)``: arrays pickled back to the parent) against
+our 2 threads. Each variant: one warm-up pass (page cache), then the best of 3 passes.
+
+    .venv/bin/python benchmarks/bench_trainer_read.py [--dataset DIR --pulp DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+from _flights import CACHE, DRONET, write_result
+from bench_build_scale import replicate, seed_recordings
+from PIL import Image
+
+TARGET_X = 3.0
+CROP = 200
+READ_DIR = CACHE / "trainer-read"
+N_ACQUISITIONS = 36
+
+
+def center_crop(image: np.ndarray) -> np.ndarray:
+    height, width = image.shape[:2]
+    top, left = round((height - CROP) / 2), round((width - CROP) / 2)
+    return image[top : top + CROP, left : left + CROP]
+
+
+# ----------------------------------------------------------------- PULP-Dronet folder layout
+def pulp_paths(root: Path) -> list[str]:
+    paths: list[str] = []
+    for folder in sorted(p for p in root.iterdir() if p.is_dir() and "acquisition" in p.name):
+        table = pd.read_csv(folder / "labels_partitioned.csv")
+        paths += (str(folder / "images") + os.sep + table["filename"]).tolist()
+    return paths
+
+
+def pil_load(path: str) -> np.ndarray:
+    with open(path, "rb") as stream:  # noqa: PTH123 -- the loader's own way
+        image = Image.open(stream)
+        image.load()
+    return center_crop(np.asarray(image))
+
+
+def read_pulp(root: Path, pool: Executor | None) -> int:
+    paths = pulp_paths(root)
+    arrays = pool.map(pil_load, paths, chunksize=32) if pool else map(pil_load, paths)
+    return sum(1 for a in arrays if a.shape == (CROP, CROP))
+
+
+# ------------------------------------------------------------------------------ our Parquet
+def cv2_decode(jpeg: bytes) -> np.ndarray:
+    image = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE)
+    return center_crop(image)
+
+
+def parquet_jpegs(dataset: Path) -> Iterator[list[bytes]]:
+    for path in sorted((dataset / "data").glob("split=*/*.parquet")):
+        for batch in pq.ParquetFile(path).iter_batches(batch_size=256, columns=["image"]):
+            yield batch.column(0).to_pylist()
+
+
+def read_parquet(dataset: Path, pool: ThreadPoolExecutor | None) -> int:
+    n = 0
+    for jpegs in parquet_jpegs(dataset):
+        arrays = pool.map(cv2_decode, jpegs) if pool else map(cv2_decode, jpegs)
+        n += sum(1 for a in arrays if a.shape == (CROP, CROP))
+    return n
+
+
+def cached_dataset() -> tuple[Path, Path]:
+    """Build and export 36 replicated acquisitions once (real `build` and `export`)."""
+    dataset, pulp = READ_DIR / "dataset", READ_DIR / "pulp-dronet"
+    if not (dataset / "manifest.json").is_file():
+        sessions, _ = replicate(seed_recordings(), N_ACQUISITIONS)
+        run = [DRONET, "build", str(sessions), "--out", str(dataset), "--overwrite"]
+        subprocess.run([*run, "--no-progress"], check=True, stdout=subprocess.DEVNULL)
+    if not (pulp / "acquisitions.csv").is_file():
+        run = [DRONET, "export", str(dataset), "--out", str(pulp), "--overwrite"]
+        subprocess.run(run, check=True, stdout=subprocess.DEVNULL)
+    return dataset, pulp
+
+
+def best_rate(read: Callable[[], int], repeats: int = 3) -> tuple[float, int]:
+    n = read()  # warm-up: page cache, imports, first-use costs
+    best = np.inf
+    for _ in range(repeats):
+        start = time.perf_counter()
+        assert read() == n
+        best = min(best, time.perf_counter() - start)
+    return n / best, n
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dataset", type=Path, help="a built dataset (default: made once)")
+    parser.add_argument("--pulp", type=Path, help="its PULP-Dronet export")
+    parser.add_argument("--quick", action="store_true", help="one pass each, no results file")
+    args = parser.parse_args()
+    if args.dataset is None or args.pulp is None:
+        args.dataset, args.pulp = cached_dataset()
+    cv2.setNumThreads(1)
+    repeats = 1 if args.quick else 3
+    rows = []
+    variants: list[tuple[str, Callable[[], Executor | None], Callable[[], Executor | None]]] = [
+        ("1 thread each", lambda: None, lambda: None),
+        ("2 threads each", lambda: ThreadPoolExecutor(2), lambda: ThreadPoolExecutor(2)),
+        (
+            "ours 2 threads, PULP-Dronet 2 processes (DataLoader num_workers=2)",
+            lambda: ThreadPoolExecutor(2),
+            lambda: ProcessPoolExecutor(2),
+        ),
+    ]
+    for label, make_ours, make_pulp in variants:
+        pulp_pool, ours_pool = make_pulp(), make_ours()
+        pulp_fps, n_pulp = best_rate(lambda p=pulp_pool: read_pulp(args.pulp, p), repeats)
+        ours_fps, n_ours = best_rate(lambda p=ours_pool: read_parquet(args.dataset, p), repeats)
+        for pool in (pulp_pool, ours_pool):
+            if pool is not None:
+                pool.shutdown()
+        if n_pulp != n_ours:
+            raise SystemExit(f"image counts differ: PULP-Dronet {n_pulp}, Parquet {n_ours}")
+        rows.append((label, pulp_fps, ours_fps))
+    n_files = len(list((args.dataset / "data").glob("split=*/*.parquet")))
+    print(
+        f"## Trainer read: {n_ours:,} images (originals 324x244 and augmented 200x200) to "
+        f"200x200 uint8 arrays; {n_files} Parquet files vs {n_pulp:,} JPEG files"
+    )
+    print()
+    print(
+        "| decoding | ours: Parquet + cv2.imdecode | PULP-Dronet: PIL per file (baseline) "
+        "| ratio | target |"
+    )
+    print("|---|---:|---:|---:|---:|")
+    for label, pulp_fps, ours_fps in rows:
+        print(
+            f"| {label} | {ours_fps:,.0f} frames/s | {pulp_fps:,.0f} frames/s "
+            f"| {ours_fps / pulp_fps:.2f}x | >= {TARGET_X:g}x |"
+        )
+    if args.quick:
+        return
+    write_result(
+        "trainer_read",
+        {
+            "images": n_ours,
+            "runs": [
+                {"variant": t, "pulp_frames_per_s": p, "ours_frames_per_s": o, "ratio": o / p}
+                for t, p, o in rows
+            ],
+        },
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,37 @@
+"""The trainer-read benchmark runs end to end at a tiny size (no timing is asserted)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from labeling.build import build_dataset
+from labeling.config import BuildConfig
+from labeling.pulp_dronet import export_pulp_dronet
+from tests.fixtures.mcap_factory import write_session
+
+SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_trainer_read.py"
+
+
+@pytest.mark.slow
+def test_trainer_read_reads_the_same_images_from_both_layouts(tmp_path: Path) -> None:
+    write_session(tmp_path / "sessions", 2, n_frames=40)
+    dataset, pulp = tmp_path / "dataset", tmp_path / "pulp"
+    build_dataset(tmp_path / "sessions", dataset, BuildConfig(), workers=1, show_progress=False)
+    n_images = export_pulp_dronet(dataset, pulp).n_images
+    proc = subprocess.run(
+        [sys.executable, str(SCRIPT), "--quick", "--dataset", str(dataset), "--pulp", str(pulp)],
+        capture_output=True,
+        text=True,
+        check=False,
+        timeout=120,
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert f"Trainer read: {n_images:,} images" in proc.stdout
+    assert proc.stdout.count("frames/s") == 6  # 3 variants x (ours, baseline)
+    manifest = json.loads((dataset / "manifest.json").read_text())
+    assert n_images == sum(int(c["total"]) for c in manifest["counts"].values())
