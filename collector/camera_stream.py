@@ -102,6 +102,7 @@ class DecoderCounters:
     epochs: int = 0  # times the tick went back (GAP8 reboot)
     headerless: int = 0  # first bodies of a connection completed with a later header
     extra_footers: int = 0  # more than one FF D9 in one body (a merged frame)
+    merged: int = 0  # bodies holding more entropy data than one frame (NINA's 12-byte filter)
     discarded_bytes: int = 0  # bytes dropped while resynchronising
     order_a: int = 0
     order_b: int = 0
@@ -115,6 +116,7 @@ class DecoderCounters:
             + self.duplicate_tick
             + self.gaps
             + self.extra_footers
+            + self.merged
         )
 
 
@@ -290,13 +292,18 @@ class StreamDecoder:
             return [self._make(-1, FrameStatus.UNDECODABLE, b"", host_ns, None, headerless)]
         order, entropy, trailer = self._split_body(body)
         (tick,) = struct.unpack("<Q", trailer)
+        gaps_before = self._counts.values["gaps"]
         status = self._tick_status(tick)
         jpeg = self._header.data + entropy + JPEG_EOI
         scan = ScanResult.UNSUPPORTED
-        if headerless and _MARKER_IN_ENTROPY.search(entropy) is None:
-            # a connection may begin mid-frame: OpenCV would "decode" the fragment silently
-            # (and print libjpeg's warning), so walk its Huffman codes first
+        after_gap = self._counts.values["gaps"] > gaps_before
+        if (headerless or after_gap) and _MARKER_IN_ENTROPY.search(entropy) is None:
+            # OpenCV "decodes" a fragment (a connection that began mid-frame) or two merged
+            # frames (NINA dropped a 4-B final chunk with its footer and header, which also
+            # shows as a tick gap) without telling: walk the Huffman codes of those first
             scan = scan_entropy(self._header.data, entropy)
+            if scan is ScanResult.EXTRA:
+                self._counts.add("merged")
         if scan in (ScanResult.SHORT, ScanResult.INVALID):
             status, jpeg = FrameStatus.TRUNCATED, b""
         elif scan is ScanResult.EXTRA or not (

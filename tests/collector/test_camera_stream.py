@@ -16,7 +16,7 @@ from collector.camera_stream import (
     parse_header,
 )
 from schemas.wire import NinaOrder
-from tests.collector.gap8_stream import random_jpeg, stream_writes
+from tests.collector.gap8_stream import random_jpeg, split_jpeg, stream_writes
 
 # A minimal header: SOI, SOF0 and SOS (the GAP8's also has DQT and DHT; the decoder only needs
 # well-formed segments up to SOS and the size from SOF).
@@ -221,3 +221,26 @@ def test_a_deliberate_close_discards_the_partial_frame() -> None:
     decoder.feed(HDR + E0 + FOOTER + E1 + TS42 + HDR + E0, 5)
     assert decoder.end_of_connection(6, deliberate=True) == []
     assert decoder.counters.truncated == 0 and decoder.counters.discarded_bytes == len(E0)
+
+
+def test_a_dropped_4_byte_final_chunk_merges_two_frames_and_is_flagged() -> None:
+    # NINA drops every 12-byte packet: a 4-B final chunk + its 8-B tick; the footer and the
+    # header after it are never sent, so frame k's entropy runs into frame k+1's
+    rng = np.random.default_rng(12)
+    jpegs = [random_jpeg(rng) for _ in range(5)]
+    ticks = [10, 17, 24, 31, 38]
+    writes: list[bytes] = []
+    for i, (jpeg, tick) in enumerate(zip(jpegs, ticks, strict=True)):
+        header, entropy = split_jpeg(jpeg)
+        if i == 2:
+            writes += [entropy[:-4]]  # final chunk (4 B) + tick dropped, no footer, no header
+        else:
+            writes += [entropy[:-4], b"\xff\xd9", entropy[-4:] + tick.to_bytes(8, "little"), header]
+    frames, decoder = decode_all(writes, validate=True)
+    assert [(f.tick, f.status) for f in frames] == [
+        (10, FrameStatus.OK),
+        (17, FrameStatus.OK),
+        (31, FrameStatus.UNDECODABLE),  # frames 2 and 3 merged, with frame 3's tick
+        (38, FrameStatus.OK),
+    ]
+    assert decoder.counters.merged == 1 and decoder.counters.gaps == 1

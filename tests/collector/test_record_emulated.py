@@ -6,6 +6,7 @@ The emulator's ``--truth`` files say what it sent; the MCAP file must hold it.
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import signal
 import subprocess
@@ -265,16 +266,22 @@ def test_sigterm_finishes_the_file_cleanly(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_faults_order_b_wrap_reboot_drops(tmp_path: Path) -> None:
-    """NINA order B, the 24-bit wrap, an STM32 reboot (epoch), lost packets and frames."""
+def test_faults_order_b_wrap_reboot_drops_merges_reconnect(tmp_path: Path) -> None:
+    """NINA order B, the 24-bit wrap, an STM32 reboot (epoch), lost, duplicated and reordered
+    packets, dropped frames, merged frames (4-B final chunk), split writes, a TCP drop."""
     # simulated s: the recorder connects within ~3-8 s on a loaded box, the 24-bit log tick
-    # wraps at 12 s, the STM32 reboots at 15 s, the flight ends at 18 s
+    # wraps at 12 s, the NINA drops the client at 13 s, the STM32 reboots at 15 s, end at 18 s
     faults = [
         "nina_order=B",
         f"tick_start={LOG_TICK_MODULUS - 12_000 // 15}",
         "stm32_reboot_s=15",
         "radio_loss=0.01",
+        "radio_dup=0.01",
+        "radio_reorder=0.02",
         "camera_drop=0.05",
+        "final_4b=0.03",
+        "tcp_split=0.3",
+        "tcp_close_s=13",
     ]
     emulator = start_emulator(
         tmp_path, "--seed", "11", *[a for f in faults for a in ("--fault", f)]
@@ -295,23 +302,29 @@ def test_faults_order_b_wrap_reboot_drops(tmp_path: Path) -> None:
     path = tmp_path / "sessions" / "faults.mcap"
     messages = _messages(path)
     frames = pd.read_parquet(emulator.truth / "frames.parquet")
-    assert (
-        _coverage(Counter(frames["jpeg_crc32"].astype(np.int64).tolist()), _image_keys(messages))
-        >= 0.99
-    )
+    truth_images = Counter(frames["jpeg_crc32"].astype(np.int64).tolist())
+    images = _image_keys(messages)
+    assert not images - truth_images  # every image written is one the GAP8 encoded
     camera = [json.loads(d) for _t, d in messages[topics.CAMERA_FRAME]]
     assert {f["nina_order"] for f in camera} == {"B"}
-    assert {f["status"] for f in camera} == {"ok"}
+    # a merged frame (the victim of a dropped 4-B final chunk) is flagged, never an image
+    bad = [f for f in camera if f["status"] != "ok"]
+    assert {f["status"] for f in bad} <= {"undecodable", "truncated"}  # truncated: the TCP drop
+    assert _coverage(Counter(frames["tick"].tolist()), Counter(f["tick"] for f in camera)) >= 0.99
+    assert _coverage(truth_images, images) >= 0.99 * (1 - len(bad) / len(frames))
     with path.open("rb") as stream:
         stats = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}["recording_stats"]
     assert int(stats["gaps"]) > 0 and int(stats["order_b"]) == len(camera)
+    assert int(stats["merged"]) == sum(f["status"] == "undecodable" for f in bad)
+    assert int(stats["camera_connects"]) >= 2  # reconnected after the NINA dropped it
     # the log tick: unwrapped across the wrap, a new epoch after the reboot
     samples = [json.loads(d) for _t, d in messages["/stm32/range"]]
     epochs = sorted({s["epoch"] for s in samples})
     assert epochs == [0, 1], epochs
     first = [s for s in samples if s["epoch"] == 0]
     ticks = [s["tick"] for s in first]
-    assert ticks == sorted(ticks) and ticks[-1] > LOG_TICK_MODULUS > ticks[0]
+    assert all(b >= a - 64 for a, b in itertools.pairwise(ticks))  # late packets only
+    assert max(ticks) > LOG_TICK_MODULUS > ticks[0]
     assert all(s["tick"] % LOG_TICK_MODULUS == s["tick_raw"] for s in samples)
     truth = pd.read_parquet(emulator.truth / "samples.parquet")
     truth_range = truth[truth["range.front"].notna()]
