@@ -242,11 +242,16 @@ def fly(flight: Flight, settings: DemoSettings, root: Path) -> FlightResult:
     """Emulate and record one acquisition through the real sockets; fly it once more when the
     recording came out short (a link lost on a machine too busy to serve it)."""
     expected = settings.duration_s * NOMINAL_FPS
-    result = _fly_once(flight, settings, root)
+    log = root / "logs" / f"{flight.acquisition_id}.recorder.log"
+    try:
+        result = _fly_once(flight, settings, root)
+    except DemoError:  # e.g. the recorder gave up on a lost link (exit 3)
+        log.rename(log.with_suffix(".failed.log"))
+        for suffix in (".mcap", ".mcap.part"):
+            (root / "sessions" / f"{flight.acquisition_id}{suffix}").unlink(missing_ok=True)
+        return _fly_once(flight, settings, root)
     if len(load_acquisition(result.recording).frames) < MIN_FRAME_SHARE * expected:
-        (root / "logs" / f"{flight.acquisition_id}.recorder.log").rename(
-            root / "logs" / f"{flight.acquisition_id}.recorder.short.log"
-        )
+        log.rename(log.with_suffix(".short.log"))
         result.recording.unlink()
         result = _fly_once(flight, settings, root)
     return result
