@@ -28,6 +28,7 @@ from viser._messages import HotkeyKey
 from labeling import browse_state as bs
 from labeling.browse_data import SequenceSource, read_overrides, write_overrides
 from labeling.errors import BrowseError
+from schemas.overrides import Overrides
 from schemas.wire import IMAGE_HEIGHT, IMAGE_WIDTH
 
 NO_SEQUENCE = "(none)"
@@ -79,6 +80,7 @@ class BrowseApp:
         self._state = bs.initial_state(source.sequences())
         self._track: bs.SequenceTrack | None = None
         self._x_s = self._range_f32 = self._yaw_f32 = self._threshold = np.zeros(0, np.float32)
+        self._edits_blocked: str | None = None
         self._stop = threading.Event()
         self._wake = threading.Event()
         self._server = viser.ViserServer(host=host, port=port, label="dronet-collect browse")
@@ -296,7 +298,13 @@ class BrowseApp:
 
     def _open(self, acquisition_id: str) -> None:
         track = self._source.track(acquisition_id)
-        overrides = read_overrides(self._source.overrides_path(acquisition_id), acquisition_id)
+        try:
+            overrides = read_overrides(self._source.overrides_path(acquisition_id), acquisition_id)
+            self._edits_blocked = None
+        except BrowseError as err:
+            # A sidecar we cannot parse holds someone's edits: show the sequence, but never
+            # overwrite that file; say why edits are off.
+            overrides, self._edits_blocked = Overrides(acquisition_id), str(err)
         self._track = track
         self._x_s = bs.relative_seconds(track.timeline_ns).astype(np.float32)
         self._range_f32 = track.range_mm.astype(np.float32)
@@ -308,6 +316,8 @@ class BrowseApp:
     def _save(self, new: bs.BrowseState) -> None:
         if new.overrides is None or new.overrides == self._state.overrides:
             return
+        if self._edits_blocked is not None:
+            raise BrowseError(f"edits are off for this sequence: {self._edits_blocked}")
         path = self._source.overrides_path(new.overrides.acquisition_id)
         if path is None:
             raise BrowseError(
@@ -369,7 +379,13 @@ class BrowseApp:
             f"{c.obstacles} · light {c.light} · {c.height_m} m  \n"
             f"{len(track)} frames at {bs.recorded_rate_hz(track.timeline_ns):.1f} fps · "
             + (f"split {info.split} · " if info.split else "")
-            + (f"edits → `{sidecar.name}`" if sidecar is not None else "read-only")
+            + (
+                f"**edits off**: {self._edits_blocked}"
+                if self._edits_blocked is not None
+                else f"edits → `{sidecar.name}`"
+                if sidecar is not None
+                else "read-only"
+            )
         )
         lo, hi = bs.fixed_range(track.range_mm, 0.0, 4000.0)
         self._plot_range.scales = _y_scale(lo, hi)

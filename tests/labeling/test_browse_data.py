@@ -305,3 +305,27 @@ def test_an_edit_made_on_a_built_dataset_is_applied_by_the_next_build(tmp_path: 
     assert len(row) == 1
     assert int(row["collision"].iloc[0]) == 1 - label
     assert bool(row["collision_overridden"].iloc[0])
+
+
+@pytest.mark.slow
+def test_a_broken_sidecar_is_shown_but_never_overwritten(tmp_path: Path) -> None:
+    _write_dataset(tmp_path / "ds")
+    (tmp_path / "sessions").mkdir()
+    sidecar = tmp_path / "sessions" / "a1.overrides.json"
+    broken = '{"version": 1, "acquisition_id": "a1", "frames": {"0": {"x": 1}}}'
+    sidecar.write_text(broken)
+    viewer = BrowseApp(open_source(tmp_path / "ds", tmp_path / "sessions"), port=0)
+    try:
+        assert viewer.state.current == "a1"  # the sequence still opens
+        with pytest.raises(BrowseError, match=r"edits are off.*unknown keys"):
+            viewer.toggle_collision()
+        assert sidecar.read_text() == broken
+    finally:
+        viewer.close()
+
+
+def test_recordings_with_a_broken_sidecar_are_refused_like_build(tmp_path: Path) -> None:
+    write_acquisition(tmp_path, "acq0", n_frames=3)
+    (tmp_path / "acq0.overrides.json").write_text("{")
+    with pytest.raises(BrowseError, match=r"bad overrides file.*fix or delete"):
+        open_source(tmp_path)
