@@ -65,7 +65,7 @@ class SyncConfig:
     latency_window_frames: int = 1500  # ...found among the first frames (150 s at 10 frame/s)
     latency_min_pairs: int = 40
     latency_min_r2: float = 0.3
-    latency_max_ci_ns: int = 30_000_000  # a wider 2-sigma interval: too little turning, the prior
+    latency_max_ci_ns: int = 10_000_000  # a wider 2-sigma interval (±5 ms): the prior
     min_shift_px: float = 1.5  # a pair turns if the image moved at least this much
     max_pair_ticks: int = 20  # pairs further apart (dropped frames) are not used
     time_scale: float = 1.0  # device ns per host ns (the emulator's --time-scale K)
