@@ -39,7 +39,7 @@ from _flights import (
 
 TARGET_X = 20.0
 SCENARIO = "u-turn"  # the emulator default: a corridor, a 180° turn, back
-SCALES = (5, 10, 15, 20, 25, 30, 40, 60, 80)
+SCALES = (2, 3, 5, 7, 10, 15, 20, 30, 40, 60, 80)
 
 
 def fly(tmp: Path, scale: float, sim_s: float, name: str, *, replay: bool) -> dict[str, Any]:
@@ -101,7 +101,7 @@ def main() -> None:
     )
     print()
     print(
-        "| time-scale | frames kept | samples kept | emulator delivered (baseline) "
+        "| time-scale | frames kept | samples kept | source rate / nominal (baseline) "
         "| frame/s | samples/s (3 blocks) | recorder CPU | emulator CPU |"
     )
     print("|---:|---:|---:|---:|---:|---:|---:|---:|")
