@@ -22,6 +22,7 @@ from pathlib import Path
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
 PAGE = ROOT / "docs" / "benchmarks.md"
+NOTES = HERE / "notes.md"  # hand-written: what limits each figure (appended to the page)
 
 
 def describe_machine() -> str:
@@ -55,6 +56,7 @@ def run_one(script: Path) -> tuple[str, int, float]:
 
 
 def main(words: list[str]) -> int:
+    load_before = os.getloadavg()[0]
     scripts = sorted(HERE.glob("bench_*.py"))
     if words:
         scripts = [s for s in scripts if any(w in s.stem for w in words)]
@@ -76,8 +78,12 @@ def main(words: list[str]) -> int:
             "Each figure is measured against a baseline run in the same process;\n"
             "tests never assert timings.\n\n"
             f"Machine: {describe_machine()}.\n\n"
-            f"Run: {stamp}.\n\n" + "\n".join(sections)
+            f"Run: {stamp}; 1-minute load average {load_before:.1f} at the start and "
+            f"{os.getloadavg()[0]:.1f} at the end (other processes share the machine: read the "
+            "ratios, not the absolute rates).\n\n" + "\n".join(sections)
         )
+        if NOTES.is_file():
+            page += "\n" + NOTES.read_text()
         PAGE.write_text(page)
         print(f"wrote {PAGE.relative_to(ROOT)}")
     if failed:
