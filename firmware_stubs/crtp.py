@@ -124,7 +124,6 @@ class Stm32Config:
     """Timing of the emulated STM32."""
 
     stm32_drift_ppm: float = -25.0  # its crystal vs true time (log schedule)
-    time_scale: float = 1.0  # simulated ns per wall ns (to turn periods into wall deadlines)
 
 
 def _pack(fmt: str, value: float) -> bytes:

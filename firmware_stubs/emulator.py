@@ -14,6 +14,7 @@ TCP client (``has_header`` tells whether the 306-B header preceded it on that co
 from __future__ import annotations
 
 import contextlib
+import select
 import selectors
 import socket
 import time
@@ -80,9 +81,7 @@ class Emulator:
         faults = config.faults
         self._boot_ns = faults.boot_ms * 1_000_000
         self.drone = Drone(config.scenario, config.seed, faults)
-        self.stm32 = Stm32(
-            self.drone, Stm32Config(faults.stm32_drift_ppm, time_scale=config.time_scale)
-        )
+        self.stm32 = Stm32(self.drone, Stm32Config(faults.stm32_drift_ppm))
         if faults.stm32_reboot_s >= 0:
             self._reboot_ns: int | None = int(faults.stm32_reboot_s * 1e9)
         else:
@@ -259,16 +258,23 @@ class Emulator:
             for reply in self.stm32.handle(data, addr, self.now_t_ns(), time.monotonic_ns()):
                 self._sendto(reply, addr)
 
-    def _sendto(self, data: bytes, addr: tuple[str, int]) -> None:
-        try:
-            self._udp.sendto(data, addr)
-        except BlockingIOError:
-            # the loopback send buffer is full: wait for room rather than drop a reply
-            self._selector.select(0.001)
-            with contextlib.suppress(OSError):
+    def _sendto(self, data: bytes, addr: tuple[str, int]) -> bool:
+        """Send one datagram; True when the kernel took it.
+
+        A full send buffer is waited out (up to 1 s), never answered by dropping: a lost reply
+        hangs cflib for ever (crtp-udp.md §6.1).
+        """
+        deadline = time.monotonic_ns() + 1_000_000_000
+        while True:
+            try:
                 self._udp.sendto(data, addr)
-        except OSError:
-            pass  # the peer's port is gone; cflib will reconnect from a new port
+                return True
+            except (BlockingIOError, InterruptedError):
+                if time.monotonic_ns() > deadline:
+                    return False
+                select.select([], [self._udp], [], 0.01)
+            except OSError:
+                return False  # the peer's port is gone; cflib reconnects from a new port
 
     def _send_log(self, packet: LogPacket) -> None:
         peer = self.stm32.peer
@@ -289,7 +295,8 @@ class Emulator:
             self._send_and_record(held, peer)
 
     def _send_and_record(self, packet: LogPacket, peer: tuple[str, int]) -> None:
-        self._sendto(packet.data, peer)
+        if not self._sendto(packet.data, peer):
+            return
         row: dict[str, object] = {
             "block": packet.block_id,
             "tick": packet.tick,

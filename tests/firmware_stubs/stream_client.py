@@ -77,9 +77,19 @@ def receive_frames(
 
 
 def robust_rate(ticks: Sequence[int], host_ns: Sequence[int]) -> float:
-    """Ticks per host second: the median slope over pairs half the record apart (one late
-    delivery on a busy machine moves a least-squares fit; it barely moves this)."""
+    """Ticks per host second, from the least-delayed deliveries at both ends of the record.
+
+    A process starved by a busy machine delivers late and then catches up; late deliveries
+    only ever add delay, so the on-time ones are those with the smallest arrival-minus-tick
+    offset. Take the least-delayed delivery in the first and in the last fifth and measure the
+    slope between them (the offsets are computed against a rough first slope, which only
+    picks the points; the result is measured).
+    """
     t = np.asarray(ticks, dtype=np.float64)
     h = np.asarray(host_ns, dtype=np.float64) * 1e-9
-    half = len(t) // 2
-    return float(np.median((t[half:] - t[: len(t) - half]) / (h[half:] - h[: len(t) - half])))
+    rough = (t[-1] - t[0]) / (h[-1] - h[0])
+    offset = h - t / rough
+    fifth = max(1, len(t) // 5)
+    a = int(np.argmin(offset[:fifth]))
+    b = len(t) - fifth + int(np.argmin(offset[-fifth:]))
+    return float((t[b] - t[a]) / (h[b] - h[a]))

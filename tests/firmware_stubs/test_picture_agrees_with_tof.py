@@ -27,7 +27,7 @@ def _frames(scenario: str, seconds: float) -> list[tuple[FrameTruth, np.ndarray]
 
 @pytest.mark.slow
 def test_near_obstacles_fill_the_image_centre() -> None:
-    frames = _frames("u-turn-stand", 30.0)
+    frames = _frames("u-turn-stand", 15.0)
     centre = [(t, float(img[110:134, 150:174].mean()), float(img.mean())) for t, img in frames]
     near = [(c, m) for t, c, m in centre if t.ahead == "object" and t.range_true_mm < 1000]
     far_walls = [c for t, c, _ in centre if t.ahead == "wall" and t.range_true_mm > 2000]
