@@ -70,16 +70,17 @@ def start_flight(
     emulator = subprocess.Popen(
         [*command, "--truth", str(truth), *emulate_args],
         stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
+        stderr=(out / f"{name}.emulator.log").open("w"),
         text=True,
     )
     assert emulator.stdout is not None
     line = emulator.stdout.readline()
     if not line.startswith(READY_PREFIX):
         emulator.kill()
-        err = emulator.stderr.read() if emulator.stderr else ""
-        raise RuntimeError(f"emulator did not start: {line!r} {err}")
+        err = (out / f"{name}.emulator.log").read_text()
+        raise RuntimeError(f"emulator did not start: {line!r} {err[-1000:]}")
     fields = dict(part.split("=", 1) for part in line[len(READY_PREFIX) :].split())
+    recorder_log = (out / f"{name}.recorder.log").open("w")
     recorder = subprocess.Popen(
         [
             DRONET,
@@ -96,8 +97,8 @@ def start_flight(
             "30",
             *record_args,
         ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
+        stdout=recorder_log,
+        stderr=subprocess.STDOUT,
         text=True,
         env={**os.environ, "COLUMNS": "120"},
     )
@@ -107,23 +108,30 @@ def start_flight(
         if recorder.poll() is not None or time.monotonic() > deadline:
             emulator.kill()
             recorder.kill()
-            err = recorder.stderr.read() if recorder.stderr else ""
-            raise RuntimeError(f"recorder did not start recording: {err[-2000:]}")
+            err = (out / f"{name}.recorder.log").read_text()
+            raise RuntimeError(f"recorder did not start recording: {err[-1000:]}")
         time.sleep(0.01)
     return Flight(emulator, recorder, out / f"{name}.mcap", truth)
 
 
 def stop_flight(flight: Flight, grace_s: float = 2.0) -> None:
     """SIGINT the emulator (it writes its truth), give the recorder ``grace_s`` to drain its
-    sockets, then SIGINT the recorder (it finishes the MCAP)."""
-    flight.emulator.send_signal(signal.SIGINT)
-    if flight.emulator.wait(60) != 0:
-        raise RuntimeError(f"emulator failed: {flight.emulator.stderr.read()[-2000:]}")  # type: ignore[union-attr]
-    time.sleep(grace_s)
-    if flight.recorder.poll() is None:
-        flight.recorder.send_signal(signal.SIGINT)
-    if flight.recorder.wait(120) != 0:
-        raise RuntimeError(f"recorder failed: {flight.recorder.stderr.read()[-2000:]}")  # type: ignore[union-attr]
+    sockets, then SIGINT the recorder (it finishes the MCAP). Kills what does not exit."""
+    codes = []
+    for proc, wait_s in ((flight.emulator, 60.0), (flight.recorder, 120.0)):
+        if proc is flight.recorder:
+            time.sleep(grace_s)
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+        try:
+            codes.append(proc.wait(wait_s))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            codes.append(proc.wait(10))
+    for name, code in zip(("emulator", "recorder"), codes, strict=True):
+        if code != 0:
+            log = flight.mcap.with_name(f"{flight.mcap.stem}.{name}.log")
+            raise RuntimeError(f"{name} exited with {code}: {log.read_text()[-1000:]}")
 
 
 @dataclass(frozen=True)

@@ -85,7 +85,7 @@ def main() -> None:
         for scale in scales:
             try:
                 runs.append(fly(tmp, float(scale), sim_s, f"x{scale}", replay=True))
-            except RuntimeError as err:  # e.g. the links never came up at this rate
+            except RuntimeError as err:  # the links never came up, or a process failed
                 runs.append({"time_scale": float(scale), "source": "replay", "error": str(err)})
                 print(f"time-scale {scale}: {err}", file=sys.stderr)
                 break
@@ -119,11 +119,11 @@ def main() -> None:
         )
     print()
     limit = "" if len(passed) < len(runs) else " (every scale tried passed: a lower bound)"
-    emu_bound = [r for r in passed if r["emulator_delivered"] < 0.99]
+    emu_bound = [r for r in passed if r["emulator_delivered"] < 0.95]
     if emu_bound:
         limit += (
             f"; from {min(r['time_scale'] for r in emu_bound):g}x the emulator itself delivered "
-            "< 99 % of the nominal frames (machine-bound), so the recorder kept everything sent"
+            "< 95 % of the nominal frame rate (machine-bound), so the recorder kept everything sent"
         )
     print("| figure | value | target | ratio |")
     print("|---|---:|---:|---:|")
