@@ -26,6 +26,9 @@ def test_nothing_listening_exits_2_within_the_timeout_naming_the_uri(tmp_path: P
     radio = f"udp://127.0.0.1:{free_port(socket.SOCK_DGRAM)}"
     camera = f"tcp://127.0.0.1:{free_port(socket.SOCK_STREAM)}"
     out = tmp_path / "sessions"
+    start = time.monotonic()  # the interpreter's start-up on this (maybe loaded) box, as baseline
+    subprocess.run([DRONET, "--version"], capture_output=True, timeout=120, check=True)
+    startup_s = time.monotonic() - start
     start = time.monotonic()
     proc = subprocess.run(
         [
@@ -51,7 +54,7 @@ def test_nothing_listening_exits_2_within_the_timeout_naming_the_uri(tmp_path: P
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and radio in lines[0], proc.stderr
-    assert elapsed < 2 + 8  # the timeout plus interpreter start-up on a loaded box
+    assert elapsed < 2 + 2 * startup_s + 2, (elapsed, startup_s)  # timeout + start-up
     assert not out.exists() or not list(out.iterdir())  # nothing partial
 
 

@@ -86,14 +86,16 @@ def _coverage(truth: Counter[object], got: Counter[object]) -> float:
 
 @pytest.fixture(scope="module")
 def flight(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Emulator, str]:
-    """20 s emulated at time-scale 1, recorded until SIGINT after the emulator stops."""
+    """20 s recorded at time-scale 1 (from when the recorder is up), then the emulator stops
+    (SIGINT: it writes its truth) and the recorder gets SIGINT."""
     tmp = tmp_path_factory.mktemp("flight")
-    emulator = start_emulator(tmp, "--duration", str(FLIGHT_S), "--seed", "3")
+    emulator = start_emulator(tmp, "--seed", "3")
     recorder = start_recorder(
         emulator, tmp / "sessions", "--name", "flight", "--meta", "light=dark"
     )
     try:
-        emulator.proc.wait(FLIGHT_S + 60)
+        wait_until_recording(recorder, tmp / "sessions" / "flight.mcap.part")
+        time.sleep(FLIGHT_S)
         emulator.stop()
         time.sleep(0.5)
         recorder.send_signal(signal.SIGINT)
@@ -115,7 +117,7 @@ def test_the_file_holds_99_percent_of_what_the_emulator_sent(
     assert "wrote" in summary
     messages = _messages(path)
     frames = pd.read_parquet(emulator.truth / "frames.parquet")
-    assert len(frames) >= (FLIGHT_S - 8) * 10
+    assert len(frames) >= (FLIGHT_S - 2) * 10
     truth_images = Counter(frames["jpeg_crc32"].astype(np.int64).tolist())
     images = _image_keys(messages)
     assert _coverage(truth_images, images) >= 0.99, (
@@ -125,8 +127,7 @@ def test_the_file_holds_99_percent_of_what_the_emulator_sent(
     samples = pd.read_parquet(emulator.truth / "samples.parquet")
     for spec in LOG_BLOCKS:
         truth = _truth_sample_keys(samples, spec.name)
-        # logging starts once cflib has connected, a few seconds into the flight
-        assert sum(truth.values()) >= (FLIGHT_S - 8) * 1000 // spec.period_ms, spec.name
+        assert sum(truth.values()) >= (FLIGHT_S - 2) * 1000 // spec.period_ms, spec.name
         assert _coverage(truth, _sample_keys(messages, spec.name)) >= 0.99, spec.name
 
 
