@@ -274,6 +274,8 @@ class _Progress:
 
     def __exit__(self, *exc: object) -> None:
         self._live.__exit__(None, None, None)
+        if not self._console.is_terminal:
+            self._console.line()  # a redirected stderr gets the last status as a whole line
 
     def update(
         self, elapsed_s: float, session: RecordingSession, camera: DecoderCounters, losses: int
