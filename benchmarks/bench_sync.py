@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -231,13 +232,28 @@ def evaluate(mcap: Path, truth: Path, config: SyncConfig) -> tuple[Scores, Score
         tick, tick * float(TICK_PERIOD_NS), np.ones(tick.size, dtype=np.bool_), true_state,
         epochs, frames_truth, config.max_gap_ns,
     )  # fmt: skip
+    # Is the emulator keeping real time? Host ns per simulated ns from the recorded samples
+    # joined to the truth by tick; a loaded machine slows the simulation and stretches every
+    # host-derived device time by that ratio (not a sync error: host time is then not sim time).
+    first_true = range_block[range_block["epoch"] == 0].groupby("tick")["true_ns"].min()
+    rec_ticks = np.asarray(rec_range.tick_raw, dtype=np.int64)
+    drops = np.flatnonzero(np.diff(rec_ticks) < -100)  # the first STM32 reboot, if any
+    before = np.arange(rec_ticks.size) <= (drops[0] if drops.size else rec_ticks.size)
+    joined = np.isin(rec_ticks, first_true.index.to_numpy()) & before
+    realtime = math.nan
+    if joined.sum() > 10:
+        sim = first_true.loc[rec_ticks[joined]].to_numpy().astype(np.float64)
+        host = rec_range.host_ns[joined].astype(np.float64)
+        realtime = float(np.polyfit(sim - sim[0], host - host[0], 1)[0])
     lat = result.summary.latency
     online_lat = online_meta.get("latency_ns", "?")
     line = (
         f"latency {lat.latency_ns / MS:.1f} ms ({lat.source.value}, R² {lat.r2:.3f}, "
         f"{lat.pairs} pairs; online {float(online_lat) / MS:.1f} ms "
         f"{online_meta.get('latency_source', '?')}), drift {result.summary.drift_ppm:+.0f} ppm, "
-        f"host jitter {result.summary.sample_jitter_ns / MS:.2f} ms"
+        f"host jitter {result.summary.sample_jitter_ns / MS:.2f} ms, emulator pace "
+        f"{(realtime - 1) * 1e6:+.0f} ppm host vs simulated time"
+        + (" (NOT real time: the box was overloaded)" if abs(realtime - 1) > 5e-4 else "")
     )
     return ours(result.matches), ours(online), anchor, line
 
@@ -264,7 +280,11 @@ def accuracy() -> None:
     print("|---|---:|---:|---:|---:|---:|---:|")
     notes = []
     calibrated_ns: int | None = None
+    keep = os.environ.get("BENCH_SYNC_KEEP")  # a directory to keep the recordings in
     with tempfile.TemporaryDirectory() as tmp:
+        if keep:
+            tmp = keep
+            Path(tmp).mkdir(parents=True, exist_ok=True)
         for name, scenario, duration, scale, faults in runs:
             mcap, truth = run_acquisition(Path(tmp), name, scenario, duration, scale, faults)
             offline, online, anchor, line = evaluate(mcap, truth, config)
