@@ -103,10 +103,11 @@ def racing_line(plan: FloorPlan, *, reverse: bool) -> tuple[FloatArray, list[Pla
     for o in obstacles:
         room_left = half - (o.lateral_m + o.half_width_m)
         room_right = (o.lateral_m - o.half_width_m) + half
+        # pass through the middle of the wider gap, but no further than 0.6 m from the obstacle
         if room_left >= room_right:
-            target = o.lateral_m + o.half_width_m + room_left / 2
+            target = o.lateral_m + o.half_width_m + min(room_left / 2, 0.6)
         else:
-            target = o.lateral_m - o.half_width_m - room_right / 2
+            target = o.lateral_m - o.half_width_m - min(room_right / 2, 0.6)
         # ease in from 1.1 m before the obstacle (over 0.8 m), hold, ease out 1.2 m after it:
         # the pilot swerves late, so obstacles are often < 2 m ahead (collision label 1)
         before, after = 1.1, 1.2

@@ -315,7 +315,8 @@ def _build_straight(spec: ScenarioSpec, rng: np.random.Generator) -> FloorPlan:
         s = 4.0
         side = 1
         while s < length - 3.0:
-            lateral = side * float(rng.uniform(0.1, width / 2 - 0.6))
+            # near the middle of the path, so the pilot has to swerve round it
+            lateral = side * float(rng.uniform(0.0, 0.3))
             parts.append(_box(centreline, s, lateral, rng, stop_here=stop and side > 0))
             s += float(rng.uniform(4.0, 6.5))
             side = -side
@@ -367,7 +368,7 @@ def _build_turns(spec: ScenarioSpec, rng: np.random.Generator) -> FloorPlan:
     stop = ch.behaviour == Behaviour.STAND_STILL
     if ch.obstacles == Obstacles.OBJECTS:
         for i, s in enumerate(np.arange(4.0, total - 3.0, 7.0)):
-            lateral = (1 if i % 2 else -1) * float(rng.uniform(0.2, width / 2 - 0.5))
+            lateral = (1 if i % 2 else -1) * float(rng.uniform(0.0, 0.3))
             parts.append(_box(centreline, float(s), lateral, rng, stop_here=stop))
     if ch.obstacles == Obstacles.PEDESTRIANS:
         people = _crossing_pedestrians(
