@@ -54,7 +54,10 @@ class ImageMotion:
 def _profile(jpeg: bytes) -> F64 | None:
     if not jpeg:
         return None
-    gray = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
+    try:
+        gray = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
+    except cv2.error:  # e.g. a header declaring more pixels than OpenCV allows
+        return None
     if gray is None:
         return None
     profile: F64 = column_profile(np.asarray(gray, dtype=np.uint8))

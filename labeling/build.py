@@ -48,6 +48,8 @@ from labeling.plan import STREAM_AUGMENT, PlanReport, plan_dataset, stream_rng
 from labeling.split import SPLITS
 from schemas.acquisition import Characteristics
 
+MAX_JPEG_SIDE_PX = 4096  # the GAP8 sends 324 x 244; the dataset's width/height are int16
+
 BATCH_ROWS = 64  # rows per Parquet record batch: ~64 x 3 kB JPEGs in memory per worker
 _R = TypeVar("_R")
 
@@ -225,6 +227,12 @@ def write_acquisition(
                 size = jpeg_dimensions(jpeg)
             except ValueError:
                 continue
+            if max(size) > MAX_JPEG_SIDE_PX:
+                raise DatasetError(
+                    f"frame {seq!r} of {str(labelled.path)!r} declares a {size[0]}x{size[1]} "
+                    f"JPEG (more than {MAX_JPEG_SIDE_PX} px a side): the recording is damaged; "
+                    "re-record it or remove it from the sessions"
+                )
             parts.add(split, _row(frame, labelled.characteristics, jpeg, size))
             labels.append((split, float(frame["yaw_rate"]), int(frame["collision"]), False))
             if split != "train" or not aug.enabled or aug.copies_per_frame == 0:

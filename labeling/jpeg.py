@@ -50,7 +50,10 @@ def jpeg_dimensions(jpeg: bytes) -> tuple[int, int]:
 
 def decode_gray(jpeg: bytes) -> NDArray[np.uint8]:
     """JPEG bytes -> (H, W) uint8; raises ValueError for undecodable bytes."""
-    image = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
+    try:
+        image = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
+    except cv2.error as err:  # e.g. a header declaring more pixels than OpenCV allows
+        raise ValueError(f"undecodable JPEG ({err})") from err
     if image is None:
         raise ValueError("undecodable JPEG")
     return np.asarray(image, dtype=np.uint8)

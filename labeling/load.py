@@ -38,6 +38,12 @@ from schemas.overrides import OVERRIDES_SUFFIX, Overrides, parse_overrides
 MCAP_SUFFIX = ".mcap"
 RESYNC_SUFFIX = ".resync.mcap"  # `dronet-collect resync NAME.mcap` writes NAME.resync.mcap
 REQUIRED_TOPICS = (topics.CAMERA_IMAGE, topics.CAMERA_FRAME)
+# the schema each of the channels build reads must name (DESIGN §4)
+EXPECTED_SCHEMAS = {
+    topics.CAMERA_IMAGE: topics.SCHEMA_COMPRESSED_IMAGE,
+    topics.CAMERA_FRAME: topics.SCHEMA_CAMERA_FRAME,
+    topics.SYNC_MATCH: topics.SCHEMA_SYNC_MATCH,
+}
 
 # Columns of Acquisition.frames, in order. Nullable integers (pandas Int64) where /sync/match
 # allows null (unmatched frames).
@@ -150,6 +156,17 @@ def check_channels(summary: Summary, path: Path) -> None:
         raise DatasetError(
             f"{str(path)!r} is not a dronet-collect recording: it lacks the channels "
             f"{missing!r}; pass recordings made by `dronet-collect record`"
+        )
+    wrong = {
+        c.topic: s.name if (s := summary.schemas.get(c.schema_id)) is not None else None
+        for c in summary.channels.values()
+        if c.topic in EXPECTED_SCHEMAS
+    }
+    wrong = {t: name for t, name in wrong.items() if name != EXPECTED_SCHEMAS[t]}
+    if wrong:
+        raise DatasetError(
+            f"{str(path)!r} has channels with unexpected schemas {wrong!r} (expected "
+            f"{EXPECTED_SCHEMAS!r}); pass recordings made by `dronet-collect record`"
         )
     if topics.SYNC_MATCH not in present:
         raise DatasetError(

@@ -1,0 +1,120 @@
+"""The bad-input corpus through every command that reads a recording or writes an output.
+
+Bad input must end in exit 2, ONE line on stderr (``dronet-collect: error: ...``), no traceback
+and nothing left at the output (no partial file, no temp file). A foreign but valid file may be
+accepted by a command that reads "any MCAP" (``inspect``, ``recover``), never by ``build``.
+The commands run in-process (typer's runner: a traceback would surface as ``result.exception``);
+``test_the_real_process_prints_one_line`` checks the same through the console script.
+"""
+
+from __future__ import annotations
+
+import subprocess
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner, Result
+
+from collector.cli import app
+from tests.collector.conftest import DRONET
+from tests.faults.corpus import write_corpus
+
+runner = CliRunner()
+
+REJECT, ACCEPT = "reject", "accept"
+COMMANDS = ("inspect", "recover", "resync", "build")
+# What each command must do with each case; every case is rejected by build.
+BROKEN = ("zero_length", "garbage", "wrong_magic", "magic_only")
+EXPECT: dict[str, dict[str, str]] = {
+    **{case: dict.fromkeys(COMMANDS, REJECT) for case in BROKEN},
+    # a truncated file is what recover is for; the others must refuse it
+    "truncated": {"inspect": REJECT, "recover": ACCEPT, "resync": REJECT, "build": REJECT},
+    # valid MCAP of another tool: inspect and recover read any MCAP; ours need our topics
+    "other_tool": {"inspect": ACCEPT, "recover": ACCEPT, "resync": REJECT, "build": REJECT},
+    # renamed schemas over intact JSON: resync reads the JSON (reported in docs/reliability.md)
+    "wrong_schemas": {"inspect": ACCEPT, "recover": ACCEPT, "resync": ACCEPT, "build": REJECT},
+    # log blocks going back in tick: resync matches nothing rather than something wrong, and
+    # build reads the (intact) /sync/match of the file
+    "nonmonotonic_ticks": dict.fromkeys(COMMANDS, ACCEPT),
+    "nonmonotonic_frames": dict.fromkeys(COMMANDS, ACCEPT),
+    # NaN state values: resync writes null for them; build reads the intact /sync/match
+    "nan_values": dict.fromkeys(COMMANDS, ACCEPT),
+    # NaN in /sync/match: no frame can be labelled, build refuses
+    "nan_match": {"inspect": ACCEPT, "recover": ACCEPT, "resync": ACCEPT, "build": REJECT},
+    # a 65000 x 65000 JPEG: resync skips its image motion, build refuses the recording
+    "huge_jpeg": {"inspect": ACCEPT, "recover": ACCEPT, "resync": ACCEPT, "build": REJECT},
+}
+
+
+@pytest.fixture(scope="module")
+def corpus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    return write_corpus(tmp_path_factory.mktemp("corpus"))
+
+
+def _args(command: str, path: Path, out: Path) -> list[str]:
+    if command == "inspect":
+        return ["inspect", str(path)]
+    if command == "build":
+        return ["build", str(path.parent), "-o", str(out / "dataset"), "--no-progress"]
+    return [command, str(path), "-o", str(out / "out.mcap")]
+
+
+def assert_one_line_exit_2(result: Result) -> None:
+    assert result.exit_code == 2, (result.exit_code, result.output, result.exception)
+    assert isinstance(result.exception, SystemExit), result.exception
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("dronet-collect: error: "), result.stderr
+    assert "Traceback" not in result.output
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+@pytest.mark.parametrize("case", sorted(EXPECT))
+def test_bad_input_is_one_line_exit_2_and_nothing_partial(
+    corpus: dict[str, Path], case: str, command: str, tmp_path: Path
+) -> None:
+    path = corpus[case]
+    before = sorted(path.parent.iterdir())
+    out = tmp_path / "out"
+    out.mkdir()
+    result = runner.invoke(app, _args(command, path, out))
+    if EXPECT[case][command] == REJECT:
+        assert_one_line_exit_2(result)
+        assert not list(out.iterdir()), list(out.iterdir())  # nothing partial, no temp file
+    else:
+        assert result.exit_code in (0, 3), (result.exit_code, result.output, result.exception)
+        assert result.exception is None or isinstance(result.exception, SystemExit)
+    assert sorted(path.parent.iterdir()) == before  # the input folder is left alone
+
+
+@pytest.mark.parametrize("name", ["../../x", "..", "a/b", ".hidden", "/abs"])
+def test_path_like_acquisition_names_are_refused(name: str, tmp_path: Path) -> None:
+    result = runner.invoke(app, ["record", "--out", str(tmp_path / "s"), "--name", name])
+    assert_one_line_exit_2(result)
+    assert not (tmp_path / "s").exists() and not (tmp_path.parent / "x.mcap").exists()
+
+
+def test_export_of_something_that_is_not_a_dataset(tmp_path: Path) -> None:
+    empty, garbage = tmp_path / "empty", tmp_path / "garbage"
+    empty.mkdir()
+    garbage.mkdir()
+    (garbage / "manifest.json").write_text("{not json")
+    (garbage / "frames.parquet").write_bytes(b"PAR1garbage")
+    for dataset in (empty, garbage, tmp_path / "missing"):
+        out = tmp_path / f"export-{dataset.name}"
+        assert_one_line_exit_2(runner.invoke(app, ["export", str(dataset), "-o", str(out)]))
+        assert not out.exists()
+
+
+@pytest.mark.slow
+def test_the_real_process_prints_one_line(corpus: dict[str, Path], tmp_path: Path) -> None:
+    for case, command in (("garbage", "inspect"), ("truncated", "build"), ("other_tool", "resync")):
+        proc = subprocess.run(
+            [DRONET, *_args(command, corpus[case], tmp_path)],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+        )
+        assert proc.returncode == 2, (case, command, proc.stderr)
+        assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
+        assert "Traceback" not in proc.stderr
