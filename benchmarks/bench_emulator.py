@@ -4,7 +4,7 @@ three default log blocks). CPU time (``time.process_time_ns``), so a busy machin
 figures less than wall time would.
 
     .venv/bin/python benchmarks/bench_emulator.py [--scenario u-turn] [--seconds 20]
-        [--e2e-time-scale 10]
+        [--e2e-time-scale 10 (default; 0 skips)]
 
 ``--e2e-time-scale K`` also runs the real emulator process at K× with a TCP camera client and a
 UDP client that starts the three default log blocks, and reports whether it kept up: frames and
@@ -138,7 +138,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scenario", default="u-turn")
     parser.add_argument("--seconds", type=float, default=20.0, help="simulated seconds")
-    parser.add_argument("--e2e-time-scale", type=float, default=0.0, help="also run the process")
+    parser.add_argument(
+        "--e2e-time-scale", type=float, default=10.0, help="run the real process at K× (0: skip)"
+    )
     args = parser.parse_args()
 
     drone = Drone(args.scenario, 0, Faults())
