@@ -99,3 +99,17 @@ def test_watchdog_stops_blocks_after_2_s_of_silence() -> None:
     assert s.next_due_ns() is not None
     s.check_watchdog(2_100_000_000)
     assert s.next_due_ns() is None
+
+
+def test_append_v2_extends_a_block_and_a_dangling_type_byte_is_ignored() -> None:
+    s = stm32()
+    # CREATE_V2 block 2 with range.front (u16), then APPEND_V2 ctrltarget.yaw (float) + a
+    # dangling type byte, as cflib sends when a block has more than 9 variables
+    assert s.handle(b"\x5d\x06\x02\x22\x00\x00", PEER, 0, 0) == [b"\x51\x06\x02\x00"]
+    assert s.handle(b"\x5d\x07\x02\x77\x03\x00\x22", PEER, 0, 0) == [b"\x51\x07\x02\x00"]
+    s.handle(b"\x5d\x03\x02\x02", PEER, 0, 0)  # START, 20 ms
+    (packet,) = s.due_log_packets(20_000_000)
+    assert packet.data[5:] == struct.pack("<Hf", 1234, 45.5)
+    # RESET clears every block
+    assert s.handle(b"\x5d\x05", PEER, 0, 0) == [b"\x51\x05\x00\x00"]
+    assert s.next_due_ns() is None and s.blocks == {}
