@@ -100,10 +100,21 @@ class McapSink:
         return tuple(self._channels)
 
     # ------------------------------------------------------------------------------ records
-    def write(self, topic: str, data: bytes, *, log_time_ns: int, publish_time_ns: int) -> None:
+    def write(
+        self,
+        topic: str,
+        data: bytes,
+        *,
+        log_time_ns: int,
+        publish_time_ns: int,
+        sequence: int | None = None,
+    ) -> None:
+        """Add one message; ``sequence`` defaults to a per-channel counter (the camera topics
+        pass the frame seq, see schemas.topics)."""
         channel_id = self._channels[topic]
-        sequence = self._sequence[channel_id]
-        self._sequence[channel_id] = sequence + 1
+        if sequence is None:
+            sequence = self._sequence[channel_id]
+            self._sequence[channel_id] = sequence + 1
         self._writer.add_message(
             channel_id=channel_id,
             log_time=log_time_ns,

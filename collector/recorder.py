@@ -209,6 +209,7 @@ class RecordingSession:
             messages.camera_frame(frame),
             log_time_ns=t_host,
             publish_time_ns=t_dev,
+            sequence=frame.seq,
         )
         self.frames += 1
         wrote_image = bool(frame.jpeg) and frame.status not in (
@@ -221,6 +222,7 @@ class RecordingSession:
                 messages.compressed_image(frame.jpeg, t_host),
                 log_time_ns=t_host,
                 publish_time_ns=t_dev,
+                sequence=frame.seq,
             )
             self.images += 1
         self._frame_anomalies(frame)

@@ -207,20 +207,13 @@ class RecordingsSource:
 def _jpegs_in_order(
     path: Path, seqs: NDArray[np.int64], host_receive_ns: NDArray[np.int64]
 ) -> tuple[bytes, ...]:
-    """The JPEG of every frame, in the given (arrival) order.
-
-    ``iter_jpegs`` keys images by ``log_time``; two frames received in one ``recv`` can share
-    it (seen in emulator recordings), so images are paired with frames by position among equal
-    times (both are written in arrival order). A frame without an image shows a placeholder.
-    """
+    """The JPEG of every frame, in the given (arrival) order; a frame without an image (a
+    damaged one) shows a placeholder."""
     wanted = dict(zip(seqs.tolist(), host_receive_ns.tolist(), strict=True))
     try:
-        received = [jpeg for _seq, jpeg in iter_jpegs(path, wanted)]
+        by_seq = dict(iter_jpegs(path, wanted))
     except DatasetError as err:
         raise BrowseError(str(err)) from err
-    if len(received) == len(seqs):
-        return tuple(received)
-    by_seq = dict(iter_jpegs(path, wanted))
     return tuple(by_seq.get(seq, MISSING_IMAGE_JPEG) for seq in seqs.tolist())
 
 

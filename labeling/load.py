@@ -301,19 +301,19 @@ def iter_jpegs(path: Path, host_receive_ns: Mapping[int, int]) -> Iterator[tuple
     """Stream ``(frame_seq, jpeg)`` for the frames asked for, one at a time, in file order (the
     recorder writes in arrival order; chunks are not re-sorted by log_time, which is slow).
 
-    ``host_receive_ns`` maps frame_seq -> log_time (the frame table's column); an image whose
-    log_time is not asked for is skipped without decoding its protobuf.
+    ``host_receive_ns`` maps frame_seq -> log_time (the frame table's column). An image is
+    paired with its frame by the MCAP message ``sequence``, which the recorder sets to the frame
+    seq (log_times can repeat: two frames may arrive in one ``recv``); an image not asked for is
+    skipped without decoding its protobuf.
     """
-    seq_of = {t: seq for seq, t in host_receive_ns.items()}
     with path.open("rb") as stream:
         reader, _ = _open_reader(stream, path)
         try:
             for _, _, message in reader.iter_messages(
                 topics=[topics.CAMERA_IMAGE], log_time_order=False
             ):
-                seq = seq_of.get(message.log_time)
-                if seq is not None:
-                    yield seq, _jpeg(message.data, path)
+                if message.sequence in host_receive_ns:
+                    yield message.sequence, _jpeg(message.data, path)
         except (McapError, struct.error, ValueError, EOFError) as err:
             raise DatasetError(
                 f"recording {str(path)!r} is damaged ({err}); salvage it with "
@@ -345,7 +345,8 @@ class JpegReader:
             for _, _, message in self._reader.iter_messages(
                 topics=[topics.CAMERA_IMAGE], starting_at=t, ending_before=t + 1
             ):
-                return _jpeg(message.data, self.path)
+                if message.sequence == frame_seq:  # several frames can share one log_time
+                    return _jpeg(message.data, self.path)
         except (McapError, struct.error, ValueError, EOFError) as err:
             raise DatasetError(f"recording {str(self.path)!r} is damaged ({err})") from err
         raise DatasetError(

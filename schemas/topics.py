@@ -12,6 +12,9 @@ from typing import Final
 # ------------------------------------------------------------------------------------ topics
 CAMERA_IMAGE: Final = "/camera/image"  # foxglove.CompressedImage (protobuf), the JPEG as received
 CAMERA_FRAME: Final = "/camera/frame"  # dronet.CameraFrame (jsonschema)
+# On both camera topics the MCAP message ``sequence`` is the frame's seq, so an image pairs with
+# its /camera/frame and /sync/match rows even when two frames share a log_time (one recv) or a
+# damaged frame has no image.
 STM32_PREFIX: Final = "/stm32/"  # + LogConfig name, dronet.LogBlock.<name> (jsonschema)
 STM32_POSE: Final = "/stm32/pose"  # foxglove.FrameTransform (protobuf), world -> drone
 SYNC_MATCH: Final = "/sync/match"  # dronet.SyncMatch (jsonschema)

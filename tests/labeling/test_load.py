@@ -21,7 +21,13 @@ from labeling.load import (
 )
 from schemas import topics
 from schemas.overrides import FrameEdit, Overrides, dump_overrides
-from tests.fixtures.mcap_factory import FixtureFrame, truncate, write_acquisition, write_session
+from tests.fixtures.mcap_factory import (
+    FixtureFrame,
+    render_frame,
+    truncate,
+    write_acquisition,
+    write_session,
+)
 
 
 def test_frame_table_matches_what_was_written(tmp_path: Path) -> None:
@@ -45,6 +51,18 @@ def test_unmatched_frames_have_null_state(tmp_path: Path) -> None:
     assert acq.frames["matched"].tolist() == [True, False, True]
     assert acq.frames["range_mm"].isna().tolist() == [False, True, False]
     assert np.isnan(acq.frames["yaw_rate_cmd_dps"].iloc[1])
+
+
+def test_frames_sharing_a_receive_time_keep_their_own_images(tmp_path: Path) -> None:
+    fixture = write_acquisition(tmp_path, n_frames=6, paired_receives=True)
+    acq = load_acquisition(fixture.path)
+    log_times = dict(zip(acq.frames["frame_seq"], acq.frames["host_receive_ns"], strict=True))
+    assert log_times[0] == log_times[1]  # the case under test
+    streamed = dict(iter_jpegs(acq.path, log_times))
+    expected = {seq: render_frame(seq, frame) for seq, frame in enumerate(fixture.frames)}
+    assert streamed == expected
+    with JpegReader(acq.path, acq.frames) as reader:
+        assert [reader.get(seq) for seq in range(6)] == [expected[s] for s in range(6)]
 
 
 def test_jpegs_stream_and_random_access_agree(tmp_path: Path) -> None:
