@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from labeling.browse_data import RecordingsSource, open_source
+from labeling.browse_data import MISSING_IMAGE_JPEG, RecordingsSource, open_source
 from labeling.browse_view import BrowseApp
 from labeling.load import load_acquisition
 from schemas.overrides import parse_overrides
@@ -76,12 +76,19 @@ def test_browse_a_flight_recorded_from_the_emulator(tmp_path: Path) -> None:
     # Every frame shows its own image: the byte size /camera/frame recorded for that seq.
     # (Frames received in one recv share a log_time; pairing by log_time alone swaps them.)
     recorded = load_acquisition(tmp_path / "flight.mcap").frames
+    no_image = recorded["frame_status"].isin(["truncated", "undecodable"])  # none written
     size_of = dict(
-        zip(recorded["frame_seq"].tolist(), recorded["size_bytes"].tolist(), strict=True)
+        zip(
+            recorded["frame_seq"].tolist(),
+            recorded["size_bytes"].mask(no_image, len(MISSING_IMAGE_JPEG)).tolist(),
+            strict=True,
+        )
     )
+    # A frame the recorder could not complete (e.g. the connection began mid-frame) has no
+    # image and shows the placeholder.
     shown = [len(source.jpeg("flight", i)) for i in range(len(track))]
     assert shown == [size_of[int(seq)] for seq in track.frame_seq]
-    for index in (0, len(track) - 1):
+    for index in (len(track) // 2, len(track) - 1):
         gray = cv2.imdecode(np.frombuffer(source.jpeg("flight", index), np.uint8), 0)
         assert gray is not None and gray.shape == (IMAGE_HEIGHT, IMAGE_WIDTH)
 
