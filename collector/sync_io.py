@@ -200,6 +200,11 @@ def write_resynced(
         write_atomically(out, write)
     except READ_ERRORS as err:
         raise RecordingError(f"cannot read {str(source)!r} as MCAP: {err}") from err
+    except OSError as err:  # unwritable or full output directory
+        raise RecordingError(
+            f"cannot write {str(out)!r} ({err.strerror or err}); choose an --out in a writable "
+            "directory with free space"
+        ) from err
     return written
 
 

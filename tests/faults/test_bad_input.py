@@ -9,7 +9,11 @@ The commands run in-process (typer's runner: a traceback would surface as ``resu
 
 from __future__ import annotations
 
+import contextlib
+import os
+import shutil
 import subprocess
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -18,6 +22,7 @@ from typer.testing import CliRunner, Result
 from collector.cli import app
 from tests.collector.conftest import DRONET
 from tests.faults.corpus import write_corpus
+from tests.fixtures.mcap_factory import write_acquisition
 
 runner = CliRunner()
 
@@ -118,3 +123,61 @@ def test_the_real_process_prints_one_line(corpus: dict[str, Path], tmp_path: Pat
         assert proc.returncode == 2, (case, command, proc.stderr)
         assert len(proc.stderr.strip().splitlines()) == 1, proc.stderr
         assert "Traceback" not in proc.stderr
+
+
+# ------------------------------------------------------------- unwritable output, full disk
+WRITERS = ("recover", "resync", "build")
+
+
+@contextlib.contextmanager
+def _tmpfs(where: Path, options: str) -> Iterator[Path]:
+    """A size-limited (or read-only) tmpfs at ``where``; skipped without root or mount(8)."""
+    if os.geteuid() != 0 or shutil.which("mount") is None:
+        pytest.skip("mounting a small tmpfs needs root and mount(8) (CI runs as root)")
+    where.mkdir()
+    proc = subprocess.run(
+        ["mount", "-t", "tmpfs", "-o", options, "tmpfs", str(where)],
+        capture_output=True,
+        text=True,
+        check=False,
+    )
+    if proc.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {proc.stderr.strip()}")
+    try:
+        yield where
+    finally:
+        subprocess.run(["umount", "-l", str(where)], check=False)
+
+
+@pytest.fixture
+def good_recording(tmp_path: Path) -> Path:
+    return write_acquisition(tmp_path / "sessions", "acq0", n_frames=40, seed=2).path
+
+
+@pytest.mark.parametrize("command", WRITERS)
+def test_an_output_below_a_file_is_refused(
+    command: str, good_recording: Path, tmp_path: Path
+) -> None:
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a directory")
+    assert_one_line_exit_2(runner.invoke(app, _args(command, good_recording, blocker)))
+    assert blocker.read_text() == "not a directory"
+
+
+@pytest.mark.parametrize("command", WRITERS)
+def test_a_read_only_output_directory_is_refused(
+    command: str, good_recording: Path, tmp_path: Path
+) -> None:
+    with _tmpfs(tmp_path / "ro", "ro,size=1m") as out:
+        assert_one_line_exit_2(runner.invoke(app, _args(command, good_recording, out)))
+        assert not list(out.iterdir())
+
+
+@pytest.mark.parametrize("command", WRITERS)
+def test_a_full_disk_is_one_line_and_leaves_nothing(
+    command: str, good_recording: Path, tmp_path: Path
+) -> None:
+    assert good_recording.stat().st_size > 64 * 1024  # it cannot fit
+    with _tmpfs(tmp_path / "full", "size=64k") as out:
+        assert_one_line_exit_2(runner.invoke(app, _args(command, good_recording, out)))
+        assert not list(out.iterdir()), list(out.iterdir())
