@@ -91,7 +91,10 @@ def _parse_header(header: bytes) -> tuple[list[int], list[int], int, int] | None
 
 def scan_entropy(header: bytes, entropy: bytes) -> ScanResult:
     """Walk ``entropy`` (byte-stuffed, as on the wire) with the Huffman tables of ``header``."""
-    parsed = _parse_header(header)
+    try:
+        parsed = _parse_header(header)
+    except (IndexError, struct.error):  # a damaged header (e.g. a DHT short of its symbols)
+        return ScanResult.UNSUPPORTED
     if parsed is None:
         return ScanResult.UNSUPPORTED
     dc, ac, columns, rows = parsed
