@@ -11,14 +11,7 @@ from typing import Annotated
 import typer
 
 from collector.errors import RecordingError
-from collector.inspection import format_inspection, inspect_file
 from collector.metadata import build_metadata
-from collector.recorder import RecordConfig, record
-from collector.recover import recover_file
-from collector.sync_io import read_matches
-from collector.sync_online import recorder_matcher
-from collector.sync_plot import write_residual_histogram
-from collector.sync_report import format_sync_quality, sync_quality
 from schemas.wire import DEFAULT_CAMERA_URI, DEFAULT_RADIO_URI, REAL_CAMERA_URI, REAL_RADIO_URI
 
 EXIT_LOST = 3
@@ -63,6 +56,9 @@ def record_command(
     ] = 10.0,
 ) -> None:
     """Record one acquisition from the drone (or `emulate`) into OUT/NAME.mcap."""
+    from collector.recorder import RecordConfig, record  # cflib, mcap: only when recording
+    from collector.sync_online import recorder_matcher
+
     now = dt.datetime.now(dt.UTC)
     stem = name or f"acq-{now:%Y%m%dT%H%M%SZ}"
     if not stem or "/" in stem or stem.startswith("."):
@@ -94,10 +90,16 @@ def inspect_command(
 ) -> None:
     """Duration, messages and rates per topic, gaps, anomalies and metadata of an MCAP file,
     and its sync quality (drift, latency, residual percentiles, unmatched frames)."""
+    from collector.inspection import format_inspection, inspect_file
+    from collector.sync_io import read_matches
+    from collector.sync_report import format_sync_quality, sync_quality
+
     result = inspect_file(file)
     matches, sync_metadata = read_matches(file)
     quality = sync_quality(matches, sync_metadata)
     if plot is not None:
+        from collector.sync_plot import write_residual_histogram  # matplotlib
+
         write_residual_histogram(plot, matches, quality, file.name)
     if as_json:
         typer.echo(json.dumps({**json.loads(result.to_json()), "sync": quality.to_dict()}))
@@ -116,6 +118,8 @@ def recover_command(
 
     Exit 0 when nothing was lost, 3 when something was (the kept part is written anyway).
     """
+    from collector.recover import recover_file
+
     report = recover_file(source, out)
     typer.echo(f"wrote {out}")
     typer.echo("\n".join(report.summary_lines()))

@@ -11,8 +11,6 @@ from typing import Annotated
 
 import typer
 
-from labeling.browse_data import open_source
-from labeling.browse_view import BrowseApp
 from labeling.cli import load_config
 
 LOOPBACK = "127.0.0.1"
@@ -61,6 +59,9 @@ def browse(
     Keys: A/D previous/next, Q/E -/+10 frames, space play/pause, C toggle collision,
     X delete/undelete (Ctrl+K lists them).
     """
+    from labeling.browse_data import open_source  # viser and pyarrow: only when browsing
+    from labeling.browse_view import BrowseApp
+
     source = open_source(path, sessions, load_config(config, None), show_progress=True)
     if host != LOOPBACK:
         typer.echo(f"warning: serving on {host!r}, reachable from other machines", err=True)

@@ -7,11 +7,11 @@ from typing import Annotated
 
 import typer
 
-from labeling.build import build_dataset
-from labeling.config import BuildConfig, parse_config
+from labeling.config import BuildConfig, ExportFormat, parse_config
 from labeling.errors import DatasetError
-from labeling.pulp_dronet import ExportFormat, export_pulp_dronet
-from labeling.summary import print_build_summary
+
+# The stage modules (pyarrow, cv2, matplotlib) are imported inside the commands, so that
+# `dronet-collect --help` and the other commands start fast.
 
 app = typer.Typer()
 
@@ -52,6 +52,9 @@ def build(
 ) -> None:
     """Label, balance, augment and split recorded acquisitions; write Parquet, manifest.json and
     a data card. The dataset appears atomically: on any error nothing is left at --out."""
+    from labeling.build import build_dataset
+    from labeling.summary import print_build_summary
+
     outcome = build_dataset(
         sessions,
         out,
@@ -75,6 +78,8 @@ def export(
 ) -> None:
     """Export a built dataset to another layout (PULP-Dronet v3 folders, loaded unchanged by its
     training code)."""
+    from labeling.pulp_dronet import export_pulp_dronet
+
     result = export_pulp_dronet(dataset, out, overwrite=overwrite)
     typer.echo(
         f"wrote {result.n_images} images in {result.n_acquisitions} acquisition folders to "

@@ -225,3 +225,9 @@ def validate(config: BuildConfig) -> None:
             raise ConfigError(
                 f"config key {key!r} = {value!r} is out of range; see labeling/build.example.toml"
             )
+
+
+class ExportFormat(StrEnum):
+    """Layouts `dronet-collect export` writes (kept here so the CLI starts fast)."""
+
+    PULP_DRONET = "pulp-dronet"

@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
-from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -65,10 +64,6 @@ _CHAR_COLUMNS = [
     "place_id",
     "date",
 ]
-
-
-class ExportFormat(StrEnum):
-    PULP_DRONET = "pulp-dronet"
 
 
 @dataclass(frozen=True, slots=True)

@@ -75,3 +75,16 @@ def test_runs_as_a_module() -> None:
     )
     assert proc.returncode == 0, proc.stderr
     assert "Record, synchronise, label and export" in proc.stdout
+
+
+def test_the_command_root_imports_no_heavy_stage_library() -> None:
+    # Every end-to-end test and every user pays the CLI's start-up: the heavy stage libraries
+    # (viser, matplotlib, pyarrow, cflib: seconds on a busy box) are imported inside the
+    # commands that need them.
+    code = (
+        "import sys, collector.cli; "
+        "print(' '.join(m for m in ('viser', 'matplotlib', 'pyarrow', 'cflib') "
+        "if m in sys.modules))"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert proc.stdout.strip() == ""
