@@ -73,7 +73,9 @@ class DecodedFrame:
     ``jpeg`` is the complete JPEG (header + entropy data + ``FF D9``) for every status except
     ``truncated`` (empty). ``tick`` is the trailer's u64 GPIO tick, ``-1`` when unknown
     (truncated). ``host_receive_ns`` is the time the caller passed with the bytes that completed
-    the frame (its tick trailer / footer).
+    the frame (its tick trailer / footer); ``host_first_byte_ns`` the time passed with the bytes
+    holding its first entropy byte (−1: unknown). The GAP8 sends each chunk as soon as it is
+    coded and latches the tick after the last one, so the difference measures the encode span.
     """
 
     seq: int
@@ -84,6 +86,7 @@ class DecodedFrame:
     host_receive_ns: int
     nina_order: NinaOrder | None
     headerless: bool  # the first body of a connection, completed with a header seen later
+    host_first_byte_ns: int = -1
 
 
 @dataclass(frozen=True, slots=True)
@@ -197,7 +200,7 @@ class StreamDecoder:
         self._in_body = False  # a header has been seen on this connection
         self._feeds: deque[tuple[int, int]] = deque()  # (stream end offset, host ns) per feed
         self._header: JpegHeader | None = None
-        self._pending: tuple[bytes, int] | None = None  # headerless first body, header unknown
+        self._pending: tuple[bytes, int, int] | None = None  # headerless body, header unknown
         self._counts = _Counts()
         self._seq = 0
         self._epoch = 0
@@ -237,7 +240,8 @@ class StreamDecoder:
             if self._header is None or self._header.data != header.data:
                 self._header = header
             if self._pending is not None:
-                frames += self._emit(self._pending[0], self._pending[1], headerless=True)
+                body, host_ns, first_ns = self._pending
+                frames += self._emit(body, host_ns, first_ns, headerless=True)
                 self._pending = None
             self._body_start = self._scan = end
             self._in_body = True
@@ -276,14 +280,17 @@ class StreamDecoder:
         if not body:
             return []
         host_ns = self._host_ns_at(self._base + soi - 1)
+        first_ns = self._host_ns_at(self._base + self._body_start)
         if self._in_body:
-            return self._emit(body, host_ns, headerless=False)
+            return self._emit(body, host_ns, first_ns, headerless=False)
         if self._header is None:
-            self._pending = (body, host_ns)  # first frame after boot: wait for its header
+            self._pending = (body, host_ns, first_ns)  # first frame after boot: wait for header
             return []
-        return self._emit(body, host_ns, headerless=True)
+        return self._emit(body, host_ns, first_ns, headerless=True)
 
-    def _emit(self, body: bytes, host_ns: int, *, headerless: bool) -> list[DecodedFrame]:
+    def _emit(
+        self, body: bytes, host_ns: int, first_ns: int = -1, *, headerless: bool
+    ) -> list[DecodedFrame]:
         assert self._header is not None  # callers only emit once a header is known
         if headerless:
             self._counts.add("headerless")
@@ -312,7 +319,7 @@ class StreamDecoder:
         ):
             status = FrameStatus.UNDECODABLE
         self._counts.add(status.value)
-        return [self._make(tick, status, jpeg, host_ns, order, headerless)]
+        return [self._make(tick, status, jpeg, host_ns, order, headerless, first_ns)]
 
     def _split_body(self, body: bytes) -> tuple[NinaOrder | None, bytes, bytes]:
         """``(order, entropy, tick trailer)`` of one body, the footer cut out."""
@@ -362,8 +369,11 @@ class StreamDecoder:
         host_ns: int,
         order: NinaOrder | None,
         headerless: bool,
+        first_ns: int = -1,
     ) -> DecodedFrame:
-        frame = DecodedFrame(self._seq, tick, self._epoch, status, jpeg, host_ns, order, headerless)
+        frame = DecodedFrame(
+            self._seq, tick, self._epoch, status, jpeg, host_ns, order, headerless, first_ns
+        )
         self._seq += 1
         self._counts.add("frames")
         return frame

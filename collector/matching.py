@@ -36,6 +36,7 @@ class FrameEvent:
     host_receive_ns: int
     status: str  # dronet.CameraFrame.status ("ok", ...)
     jpeg: bytes = b""  # the JPEG as written on /camera/image; empty when not decodable
+    host_first_byte_ns: int = -1  # host time of the frame's first entropy bytes (-1: unknown)
 
 
 @dataclass(frozen=True, slots=True)

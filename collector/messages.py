@@ -102,6 +102,8 @@ def camera_frame(frame: DecodedFrame) -> bytes:
         "status": frame.status.value,
         "host_receive_ns": frame.host_receive_ns,
     }
+    if frame.host_first_byte_ns >= 0:
+        body["host_first_byte_ns"] = frame.host_first_byte_ns
     if frame.nina_order is not None:
         body["nina_order"] = frame.nina_order.value
     return to_json(body)

@@ -228,7 +228,15 @@ class RecordingSession:
         self._frame_anomalies(frame)
         if self.matcher is not None:
             jpeg = frame.jpeg if wrote_image else b""
-            event = FrameEvent(frame.seq, frame.tick, frame.epoch, t_host, frame.status.value, jpeg)
+            event = FrameEvent(
+                frame.seq,
+                frame.tick,
+                frame.epoch,
+                t_host,
+                frame.status.value,
+                jpeg,
+                frame.host_first_byte_ns,
+            )
             self.write_matches(self.matcher.add_frame(event))
 
     def _frame_anomalies(self, frame: DecodedFrame) -> None:

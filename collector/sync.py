@@ -34,7 +34,13 @@ from numpy.typing import NDArray
 
 from collector.errors import SyncError
 from collector.sync_clock import ClockLine, EpochRule, EpochTracker, fit_clock_line
-from collector.sync_latency import LatencyEstimate, LatencySource, estimate_latency
+from collector.sync_latency import (
+    LatencyEstimate,
+    LatencySource,
+    StreamLine,
+    estimate_latency,
+    fit_stream_line,
+)
 from collector.sync_match import SyncMatch, interpolate_at, match_nearest
 from collector.sync_segment import SegmentInput, place_segment, window_line
 from schemas.wire import LOG_TICK_MODULUS, TICK_PERIOD_NS, LogBlockSpec
@@ -66,6 +72,16 @@ class SyncConfig:
     latency_min_pairs: int = 40
     latency_min_r2: float = 0.3
     latency_max_ci_ns: int = 10_000_000  # a wider 2-sigma interval (±5 ms): the prior
+    # Stream-span latency (used when the image-motion fit declines): the GAP8 sends each chunk as
+    # it is coded and latches the tick after the last one, so first chunk → latch is measured on
+    # the host. A robust line span = a + b·entropy bytes over the calibration window gives each
+    # frame latency = fixed + a + b·(bytes + one chunk): the first chunk's own coding time is the
+    # one chunk the span misses. The fixed part is readout (8 ms, Himax HM01B0 at QVGA) + half
+    # the exposure (8 ms typical indoors) − NINA forwarding the final packet (~0.4 ms).
+    stream_fixed_ns: int = 11_600_000
+    stream_chunk_bytes: int = 785  # mean non-final chunk (765–1024 B, mostly 770–800)
+    stream_overhead_bytes: int = 308  # header (306 B) + footer in CameraFrame.size_bytes
+    stream_min_frames: int = 20  # frames with a measured span needed to use them
     min_shift_px: float = 1.5  # a pair turns if the image moved at least this much
     max_pair_ticks: int = 20  # pairs further apart (dropped frames) are not used
     time_scale: float = 1.0  # device ns per host ns (the emulator's --time-scale K)
@@ -141,6 +157,8 @@ class FrameTable:
     host_ns: I64
     shift_px: F64  # horizontal image motion since the previous frame (NaN: unknown)
     ok: NDArray[np.bool_]  # decoded fine and its tick is trustworthy
+    first_byte_ns: I64 | None = None  # host time of the first entropy bytes (−1: unknown)
+    size_bytes: I64 | None = None  # CameraFrame.size_bytes
 
 
 @dataclass(frozen=True, slots=True)
@@ -179,6 +197,8 @@ def synchronise(frames: FrameTable, states: Sequence[StateTable], config: SyncCo
             int(frames.host_ns[j]),
             float(frames.shift_px[j]),
             bool(frames.ok[j]),
+            first_byte_ns=-1 if frames.first_byte_ns is None else int(frames.first_byte_ns[j]),
+            size_bytes=0 if frames.size_bytes is None else int(frames.size_bytes[j]),
         )
     matches = engine.finish()
     return SyncResult(tuple(matches), engine.summary(), engine)
@@ -204,6 +224,8 @@ class _Frame:
     state_epoch: int = -1
     latch_ns: float = math.nan
     consistent: bool = False
+    span_ns: float = math.nan  # first entropy bytes → last bytes, device ns (NaN: unknown)
+    entropy_bytes: float = math.nan  # JPEG size minus header and footer (NaN: unknown)
 
 
 @dataclass(slots=True)
@@ -262,6 +284,7 @@ class SyncEngine:
         self._calib_cursor = 0
         self._calib_pairs: list[tuple[float, float, float, int]] = []  # prev latch, latch, shift, e
         self._latency: LatencyEstimate | None = None
+        self._stream_line: StreamLine | None = None
         if config.latency_ns is not None:
             self._latency = LatencyEstimate(
                 config.latency_ns, LatencySource.CONFIGURED, math.nan, 0, math.nan
@@ -323,16 +346,45 @@ class SyncEngine:
         ep.arrival_tick.append(tick)
         ep.max_tick = max(ep.max_tick, tick)
 
-    def push_frame(self, seq: int, tick: int, host_ns: int, shift_px: float, ok: bool) -> None:
-        """One camera frame (``tick`` −1 or ``ok`` False: it cannot be matched)."""
+    def push_frame(
+        self,
+        seq: int,
+        tick: int,
+        host_ns: int,
+        shift_px: float,
+        ok: bool,
+        *,
+        first_byte_ns: int = -1,
+        size_bytes: int = 0,
+    ) -> None:
+        """One camera frame (``tick`` −1 or ``ok`` False: it cannot be matched).
+
+        ``first_byte_ns``: host time of its first entropy bytes (−1: unknown), ``size_bytes``
+        the JPEG's size: together they give the frame's stream-span latency.
+        """
         self._frame_watermark = max(self._frame_watermark, host_ns)
         ok = ok and tick > 0
         camera_epoch = max(self._camera_epochs.epoch, 0)
         if ok:
             _, camera_epoch, _ = self._camera_epochs.push(tick, host_ns)
         frame = _Frame(self._next_rank, seq, tick, host_ns, shift_px, ok, camera_epoch)
+        entropy = size_bytes - self.config.stream_overhead_bytes
+        if ok and entropy > 0:  # (the recorder hands its matcher decodable JPEGs only)
+            frame.entropy_bytes = float(entropy)
+            if 0 < first_byte_ns < host_ns:
+                frame.span_ns = self.config.time_scale * (host_ns - first_byte_ns)
         self._frames[frame.rank] = frame
         self._next_rank += 1
+
+    def _stream_latency(self, entropy_bytes: float) -> float:
+        """Latch − exposure of a frame of this size from the stream line (device ns)."""
+        cfg = self.config
+        line = self._stream_line
+        assert line is not None
+        encode = line.intercept_ns + line.slope_ns_per_byte * (
+            entropy_bytes + cfg.stream_chunk_bytes
+        )
+        return min(max(cfg.stream_fixed_ns + encode, 0.0), float(cfg.latency_max_ns))
 
     def _open_epoch(self, epoch: int, host_ns: int, tick: int) -> None:
         for ep in self._epochs.values():
@@ -549,6 +601,42 @@ class SyncEngine:
         )
 
     def _fit_latency(self) -> LatencyEstimate:
+        """Image motion when confident, else the frames' stream spans, else the prior."""
+        image = self._fit_image_latency()
+        if image.source is LatencySource.ESTIMATED:
+            return image
+        window = [
+            f
+            for rank in range(min(self._calib_cursor, self._next_rank))
+            if (f := self._frames.get(rank)) is not None
+        ]
+        line = fit_stream_line(
+            np.asarray([f.entropy_bytes for f in window], dtype=np.float64),
+            np.asarray([f.span_ns for f in window], dtype=np.float64),
+            min_frames=self.config.stream_min_frames,
+        )
+        if line is None:
+            return image
+        self._stream_line = line
+        sizes = [f.entropy_bytes for f in window if math.isfinite(f.entropy_bytes)]
+        values = np.asarray([self._stream_latency(b) for b in sizes], dtype=np.float64)
+        return LatencyEstimate(
+            round(float(np.median(values))),
+            LatencySource.STREAM,
+            image.r2,
+            line.frames,
+            math.nan,
+            float(np.percentile(values, 2.5)),
+            float(np.percentile(values, 97.5)),
+        )
+
+    def _frame_latency(self, frame: _Frame) -> float:
+        assert self._latency is not None
+        if self._latency.source is LatencySource.STREAM and math.isfinite(frame.entropy_bytes):
+            return self._stream_latency(frame.entropy_bytes)
+        return float(self._latency.latency_ns)
+
+    def _fit_image_latency(self) -> LatencyEstimate:
         cfg = self.config
         yaw_var = self._var_block.get(POSE_VARS[3])
         if yaw_var is None or not self._calib_pairs:
@@ -612,7 +700,6 @@ class SyncEngine:
     def _match(self, ready: list[_Frame]) -> list[SyncMatch]:
         assert self._latency is not None
         cfg = self.config
-        latency = self._latency.latency_ns
         nominal = cfg.nominal_tick_ns
         result: dict[int, SyncMatch] = {}
         by_epoch: dict[int, list[_Frame]] = {}
@@ -621,13 +708,13 @@ class SyncEngine:
                 by_epoch.setdefault(frame.state_epoch, []).append(frame)
             else:
                 # Not placed on a state clock: the nominal tick is all we know.
-                t_e = max(frame.tick, 0) * nominal + nominal / 2 - latency
+                t_e = max(frame.tick, 0) * nominal + nominal / 2 - self._frame_latency(frame)
                 result[frame.rank] = SyncMatch(
                     frame.seq, frame.tick, frame.camera_epoch, False, round(t_e), frame.host_ns
                 )
         for epoch, frames in by_epoch.items():
             for frame, match in zip(
-                frames, self._match_epoch(self._epochs[epoch], frames, latency), strict=True
+                frames, self._match_epoch(self._epochs[epoch], frames), strict=True
             ):
                 result[frame.rank] = match
         out = [result[f.rank] for f in ready]
@@ -644,9 +731,10 @@ class SyncEngine:
         _, col = self._var_block[var]
         return np.asarray([self._values[u][col] for u in uids.tolist()], dtype=np.float64)
 
-    def _match_epoch(self, ep: _Epoch, frames: list[_Frame], latency: int) -> list[SyncMatch]:
+    def _match_epoch(self, ep: _Epoch, frames: list[_Frame]) -> list[SyncMatch]:
         cfg = self.config
         gap = cfg.max_gap_ns
+        latency = np.asarray([self._frame_latency(f) for f in frames], dtype=np.float64)
         t_e = np.rint(np.asarray([f.latch_ns for f in frames]) - latency).astype(np.int64)
         t_p, tick_p, uid_p = self._block_series(ep, self._primary)
         idx = match_nearest(t_e, t_p, gap)
@@ -699,7 +787,9 @@ class SyncEngine:
     def _prune(self) -> None:
         """Drop what no future match can need (the bounded-buffer part of being online)."""
         cfg = self.config
-        latency = cfg.latency_max_ns if self._latency is None else self._latency.latency_ns
+        latency = cfg.latency_max_ns
+        if self._latency is not None and self._latency.source is not LatencySource.STREAM:
+            latency = self._latency.latency_ns  # per-frame stream latencies: at most the max
         pending = [self._frames[r] for r in range(self._emit_cursor, self._next_rank)]
         for ep in self._epochs.values():
             if ep.last_line is None or ep.anchor is None:

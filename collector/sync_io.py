@@ -150,6 +150,10 @@ def _read(
         host_ns=np.asarray([f["host_receive_ns"] for f in frames], dtype=np.int64),
         shift_px=np.asarray(shifts, dtype=np.float64),
         ok=np.asarray([f.get("status", "ok") == "ok" for f in frames], dtype=np.bool_),
+        first_byte_ns=np.asarray(
+            [f.get("host_first_byte_ns", -1) for f in frames], dtype=np.int64
+        ).reshape(-1),
+        size_bytes=np.asarray([f.get("size_bytes", 0) for f in frames], dtype=np.int64).reshape(-1),
     )
     states = tuple(_state_table(spec, rows[spec.name]) for spec in blocks)
     return Recording(table, states, metadata)

@@ -26,7 +26,8 @@ F64 = NDArray[np.float64]
 class LatencySource(StrEnum):
     ESTIMATED = "estimated"  # from image motion vs yaw in this recording
     CONFIGURED = "configured"  # given by configuration (a calibrated drone)
-    PRIOR = "prior"  # not enough turning to estimate: the configured prior
+    STREAM = "stream"  # per frame, from the measured encode + transfer span of its chunks
+    PRIOR = "prior"  # neither image motion nor stream spans usable: the configured prior
 
 
 @dataclass(frozen=True, slots=True)
@@ -139,3 +140,43 @@ def _r2(d_psi: F64, s: F64) -> tuple[F64, F64, F64]:
     with np.errstate(divide="ignore", invalid="ignore"):
         r2 = np.where((sxx > 0) & (syy > 0), sxy * sxy / (sxx * syy), 0.0)
     return r2, sxy, sxx
+
+
+@dataclass(frozen=True, slots=True)
+class StreamLine:
+    """Encode span of a frame's chunks against its entropy size: ``span ≈ a + b · bytes``."""
+
+    intercept_ns: float
+    slope_ns_per_byte: float
+    frames: int  # frames that entered the fit (after rejection)
+
+
+def fit_stream_line(
+    entropy_bytes: F64, span_ns: F64, *, min_frames: int, rejections: int = 3, k_sigma: float = 3.5
+) -> StreamLine | None:
+    """Robust line through the measured (first chunk → latch) spans, or None when unusable.
+
+    Host scheduling delays a few spans by up to ~15 ms (the first chunk read late, merged with
+    the next ones); a least-squares line with ``rejections`` passes of ``k_sigma``·MAD rejection
+    ignores them, and one line per recording averages the per-frame chunk quantisation out.
+    """
+    ok = np.isfinite(entropy_bytes) & np.isfinite(span_ns)
+    x, y = entropy_bytes[ok], span_ns[ok]
+    if x.size < min_frames or np.ptp(x) <= 0:
+        return None
+    design = np.stack([np.ones_like(x), x], axis=1)
+    keep = np.ones(x.size, dtype=np.bool_)
+    coef: F64 = np.zeros(2)
+    for _ in range(rejections + 1):
+        if int(keep.sum()) < min_frames or np.ptp(x[keep]) <= 0:
+            return None
+        coef = np.asarray(np.linalg.lstsq(design[keep], y[keep], rcond=None)[0], np.float64)
+        resid = y - design @ coef
+        med = float(np.median(resid[keep]))
+        mad = 1.4826 * float(np.median(np.abs(resid[keep] - med)))
+        if mad <= 0:
+            break
+        keep = np.abs(resid - med) <= k_sigma * mad
+    if not coef[1] > 0:
+        return None  # the span does not grow with the frame: not the GAP8's chunk timing
+    return StreamLine(float(coef[0]), float(coef[1]), int(keep.sum()))

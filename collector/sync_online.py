@@ -43,7 +43,15 @@ class RecorderMatcher:
         jpeg = getattr(frame, "jpeg", b"")  # the recorder passes the JPEG when it has one
         shift = self._motion.shift_px(jpeg) if isinstance(jpeg, bytes) else math.nan
         ok = frame.status == "ok"
-        self.engine.push_frame(frame.seq, frame.tick, frame.host_receive_ns, shift, ok)
+        self.engine.push_frame(
+            frame.seq,
+            frame.tick,
+            frame.host_receive_ns,
+            shift,
+            ok,
+            first_byte_ns=getattr(frame, "host_first_byte_ns", -1),
+            size_bytes=len(jpeg) if isinstance(jpeg, bytes) else 0,
+        )
         return self._maybe_poll(frame.host_receive_ns)
 
     def _maybe_poll(self, host_ns: int) -> Sequence[MatchMessage]:
