@@ -1,0 +1,249 @@
+"""The fault matrix: for each fault, emulate + record + build, then compare with ``--truth``.
+
+Per fault one emulated flight (time-scale 2, a few at a time on ephemeral ports), recorded with
+the online matcher (``/sync/match``), then ONE ``build`` over all recordings. Then, against the
+emulator's truth:
+
+* every frame whose image reached the recorder intact is in the MCAP and in the dataset
+  (an image is intact when its CRC is one the GAP8 encoded);
+* every damaged frame (``/camera/frame`` status != ok) is logged on ``/collector/log``
+  (``anomaly: frame N <status>``) and counted by ``inspect``;
+* no frame is matched wrongly: a matched frame's pose (``/sync/match``) lies within
+  POSE_TOLERANCE_M of the true pose at its true exposure (a match across a gap or an epoch
+  would be off by hundreds of ms of flight);
+* the collision labels of the dataset follow the rule on the TRUE range (``range_true_mm <
+  threshold``) for at least 98 % of frames (the ToF noise flips a few at the threshold).
+
+The table is printed; with FAULT_MATRIX_WRITE=1 it also replaces the table of
+docs/reliability.md (between markers). Not by default: a test run in someone's work tree must
+not leave a modified tracked file behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import time
+import zlib
+from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow.parquet as pq
+import pytest
+from foxglove_schemas_protobuf.Log_pb2 import Log
+
+from labeling.config import BuildConfig
+from schemas import topics
+from tests.collector.conftest import DRONET, start_emulator, start_recorder
+from tests.collector.test_record_emulated import _image_keys, _messages
+
+TIME_SCALE = 2
+FLIGHT_S = 24  # simulated; the recorder is up after ~3-8 s (wall) on a loaded box
+PARALLEL = 3
+POSE_TOLERANCE_M = 0.25
+REPORT = Path(__file__).resolve().parents[2] / "docs" / "reliability.md"
+# every labelled frame in the dataset once: no balancing, no augmented copies
+BUILD_TOML = "[balance]\nremove_fraction = 0.0\n[augment]\nenabled = false\n"
+BEGIN, END = "<!-- fault-matrix:begin -->", "<!-- fault-matrix:end -->"
+
+# fault name -> emulator --fault switches (simulated seconds: after the recorder is up)
+FAULTS: dict[str, list[str]] = {
+    "none": [],
+    "camera_drop 10%": ["camera_drop=0.1"],
+    "final_4b 5% (merged frames)": ["final_4b=0.05"],
+    "tcp_split 50%": ["tcp_split=0.5"],
+    "tcp_close at 16 s": ["tcp_close_s=16"],
+    "camera_stall 1.5 s at 16 s": ["camera_stall_s=16"],
+    "phantom SOI (tick 0xD8F0+)": [f"tick_start={0xD8FF - 16 * 67}"],
+    "nina_order B": ["nina_order=B"],
+    "radio loss/dup/reorder": ["radio_loss=0.05", "radio_dup=0.02", "radio_reorder=0.05"],
+    "stm32 reboot at 16 s": ["stm32_reboot_s=16"],
+    "stm32 reboot drops link": ["stm32_reboot_s=16", "stm32_reboot_drops_link=1"],
+    "24-bit log tick wrap": [f"tick_start={(1 << 24) - 16 * 67}"],
+    "lost edge pair at 16 s": ["stm32_lost_ticks_s=16"],
+    "drift 300 ppm + jitter": ["drift_ppm=300", "rearm_jitter_us=400"],
+}
+
+
+@dataclass
+class Flight:
+    name: str
+    acquisition: str
+    path: Path
+    truth: Path
+
+
+def _fly(root: Path, index: int, name: str) -> Flight:
+    acquisition = f"f{index:02d}"
+    tmp = root / acquisition
+    switches = [a for f in FAULTS[name] for a in ("--fault", f)]
+    emulator = start_emulator(
+        tmp,
+        "--duration",
+        str(FLIGHT_S),
+        "--time-scale",
+        str(TIME_SCALE),
+        "--seed",
+        str(20 + index),
+        *switches,
+    )
+    recorder = start_recorder(
+        emulator,
+        root / "sessions",
+        "--name",
+        acquisition,
+        "--meta",
+        f"emulator.time_scale={TIME_SCALE}",
+        "--meta",
+        f"emulator.seed={20 + index}",
+    )
+    try:
+        emulator.proc.wait(FLIGHT_S / TIME_SCALE + 60)
+        emulator.stop()
+        time.sleep(0.5)
+        recorder.send_signal(signal.SIGINT)
+        _out, err = recorder.communicate(timeout=60)
+    finally:
+        for proc in (recorder, emulator.proc):
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(30)
+    assert recorder.returncode == 0, (name, err)
+    return Flight(name, acquisition, root / "sessions" / f"{acquisition}.mcap", emulator.truth)
+
+
+def _inspect_damaged(path: Path) -> int:
+    proc = subprocess.run(
+        [DRONET, "inspect", str(path), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    anomalies: dict[str, int] = json.loads(proc.stdout).get("anomalies", {})
+    return sum(n for kind, n in anomalies.items() if kind.startswith("camera frame: "))
+
+
+def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, object]:
+    messages = _messages(flight.path)
+    truth = pd.read_parquet(flight.truth / "frames.parquet")
+    truth_crcs = Counter(truth["jpeg_crc32"].astype(np.int64).tolist())
+    images = _image_keys(messages)
+    camera = [json.loads(d) for _t, d in messages[topics.CAMERA_FRAME]]
+    damaged = [f for f in camera if f["status"] != "ok"]
+    logs = [Log.FromString(d).message for _t, d in messages[topics.COLLECTOR_LOG]]
+    logged = sum(m.startswith("anomaly: frame ") for m in logs)
+    # intact = an image the GAP8 encoded; every intact AND matched one must be in the dataset
+    # (no balancing, no augmentation: see BUILD_TOML); unmatched frames have no label
+    intact = truth_crcs & images
+    matched_ticks = {
+        m["frame_tick"]
+        for m in (json.loads(d) for _t, d in messages[topics.SYNC_MATCH])
+        if m["matched"]
+    }
+    labellable = truth[truth["tick"].isin(matched_ticks)]
+    wanted = Counter(labellable["jpeg_crc32"].astype(np.int64).tolist()) & intact
+    ours = dataset[dataset["acquisition_id"] == flight.acquisition]
+    in_dataset = Counter(ours["crc"].tolist()) & truth_crcs
+    missing_from_dataset = sum((wanted - in_dataset).values())
+    foreign = sum((images - truth_crcs).values())  # an image the GAP8 never encoded
+    # wrong matches: the matched pose against the true pose at the true exposure
+    by_tick = truth.drop_duplicates("tick").set_index("tick")
+    wrong = matched = 0
+    for _t, data in messages[topics.SYNC_MATCH]:
+        match = json.loads(data)
+        if not match["matched"] or match["x_m"] is None or match["frame_tick"] not in by_tick.index:
+            continue
+        matched += 1
+        true = by_tick.loc[match["frame_tick"]]
+        error = float(np.hypot(match["x_m"] - true["x_m"], match["y_m"] - true["y_m"]))
+        wrong += error > POSE_TOLERANCE_M
+    labelled = ours.merge(truth.drop_duplicates("tick"), on="tick")
+    labelled = labelled[labelled["range_valid"]]
+    agree = int((labelled["collision"] == (labelled["range_true_mm"] < threshold_mm)).sum())
+    return {
+        "fault": flight.name,
+        "sent": len(truth),
+        "recorded": sum(intact.values()),
+        "in_dataset": sum(in_dataset.values()),
+        "missing_from_dataset": missing_from_dataset,
+        "damaged": len(damaged),
+        "damaged_logged": logged,
+        "damaged_inspect": _inspect_damaged(flight.path),
+        "foreign_images": foreign,
+        "matched": matched,
+        "matched_wrongly": wrong,
+        "labels_agree": f"{agree}/{len(labelled)}",
+        "_agree": agree / max(len(labelled), 1),
+    }
+
+
+def _markdown(rows: list[dict[str, object]]) -> str:
+    keys = [k for k in rows[0] if not k.startswith("_")]
+    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    lines += ["| " + " | ".join(str(r[k]) for k in keys) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _write_report(table: str) -> None:
+    text = REPORT.read_text() if REPORT.exists() else f"{BEGIN}\n{END}\n"
+    if BEGIN not in text:
+        text += f"\n{BEGIN}\n{END}\n"
+    head, rest = text.split(BEGIN, 1)
+    _old, tail = rest.split(END, 1)
+    stamp = f"Last run: {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}, {FLIGHT_S} s "
+    stamp += f"simulated per fault at time-scale {TIME_SCALE}."
+    REPORT.write_text(f"{head}{BEGIN}\n{stamp}\n\n{table}\n{END}{tail}")
+
+
+@pytest.mark.slow
+def test_fault_matrix(tmp_path: Path) -> None:
+    with ThreadPoolExecutor(PARALLEL) as pool:
+        flights = list(pool.map(lambda item: _fly(tmp_path, *item), enumerate(FAULTS), timeout=900))
+    dataset_dir = tmp_path / "dataset"
+    config = tmp_path / "build.toml"
+    config.write_text(BUILD_TOML)
+    proc = subprocess.run(
+        [
+            DRONET,
+            "build",
+            str(tmp_path / "sessions"),
+            "-o",
+            str(dataset_dir),
+            "--config",
+            str(config),
+            "--no-progress",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    data = pq.read_table(
+        dataset_dir / "data",
+        columns=["acquisition_id", "tick", "collision", "range_valid", "copy_index", "image"],
+    ).to_pandas()
+    data = data[data["copy_index"] == 0].copy()
+    data["acquisition_id"] = data["acquisition_id"].astype(str)
+    data["crc"] = [zlib.crc32(b) for b in data["image"]]
+    threshold = BuildConfig().collision.threshold_mm
+    rows = [_row(f, data, threshold) for f in flights]
+    table = _markdown(rows)
+    print("\n" + table)
+    if os.environ.get("FAULT_MATRIX_WRITE") == "1":
+        _write_report(table)
+    for row in rows:
+        assert row["foreign_images"] == 0, row
+        assert row["missing_from_dataset"] == 0, row
+        assert row["damaged"] == row["damaged_logged"] == row["damaged_inspect"], row
+        assert row["matched_wrongly"] == 0, row
+        assert float(str(row["_agree"])) >= 0.98, row
+        assert int(str(row["recorded"])) >= 0.5 * int(str(row["sent"])), row
