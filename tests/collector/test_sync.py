@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from collector.errors import SyncError
@@ -69,7 +69,7 @@ def test_a_reboot_near_the_wrap_is_not_taken_for_a_wrap() -> None:
     assert got.epoch.tolist() == [0, 1]
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     start=st.integers(1, 2**26),
     steps=st.lists(st.integers(1, 300), min_size=1, max_size=80),
@@ -143,7 +143,7 @@ def _naive(query: np.ndarray, states: np.ndarray, gap: int) -> list[int]:
     return out
 
 
-@settings(max_examples=150, deadline=None)
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     states=st.lists(st.integers(-1000, 1000), min_size=1, max_size=60),
     query=st.lists(st.integers(-1200, 1200), min_size=1, max_size=60),
@@ -227,7 +227,7 @@ def test_synthetic_recording_beats_the_quantum() -> None:
     assert res.summary.drift_ppm == pytest.approx(80 + 40_000 / TICK * 1e6, abs=100)
 
 
-@settings(max_examples=12, deadline=None)
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     seed=st.integers(0, 10_000),
     loss=st.sampled_from([0.0, 0.05, 0.3]),

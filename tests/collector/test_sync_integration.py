@@ -57,6 +57,9 @@ def test_online_equals_resync_and_nothing_matches_across_a_reboot(
         live = {m.name: m.metadata for m in make_reader(a).iter_metadata()}["sync"]
         again = {m.name: m.metadata for m in make_reader(b).iter_metadata()}["sync"]
     assert live == again  # same clock model, same latency (estimated from the JPEGs or prior)
+    # the latency comes from the recording (the chunk spans), not the 40 ms prior: ≈ 28–31 ms
+    assert live["latency_source"] in {"stream", "estimated"}, live
+    assert 20e6 < float(live["latency_ns"]) < 38e6, live
 
     matches, meta = read_matches(resynced)
     if int(meta["state_epochs"]) < 2:

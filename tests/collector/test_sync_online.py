@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from collector.sync import SyncConfig, SyncEngine, synchronise
@@ -41,7 +41,7 @@ def _replay(
     return out + engine.finish(), peak
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     seed=st.integers(0, 10_000),
     camera_lag_ms=st.sampled_from([0, 5, 300]),
