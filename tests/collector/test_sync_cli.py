@@ -42,7 +42,8 @@ def test_resync_writes_a_new_file_with_new_matches(tmp_path: Path) -> None:
     assert _topics(out) == _topics(acq.path)  # every channel copied, /sync/match replaced
     matches, sync_meta = read_matches(out)
     assert [m.frame_seq for m in matches] == list(range(50))
-    assert sync_meta["frames"] == "50" and sync_meta["latency_source"] in {"estimated", "stream", "prior"}
+    assert sync_meta["frames"] == "50"
+    assert sync_meta["latency_source"] in {"estimated", "stream", "prior"}
     recording = read_recording(out)
     assert recording.frames.seq.size == 50
     with out.open("rb") as stream:
