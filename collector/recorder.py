@@ -33,7 +33,7 @@ from collector.camera_client import CameraClient
 from collector.camera_stream import DecodedFrame, DecoderCounters, FrameStatus
 from collector.errors import RecordingError
 from collector.matching import FrameEvent, MatchMessage, OnlineMatcher, StateSample
-from collector.mcap_io import DEFAULT_FLUSH_INTERVAL_NS, McapSink, PartFile
+from collector.mcap_io import DEFAULT_FLUSH_INTERVAL_NS, PART_SUFFIX, McapSink, PartFile
 from collector.messages import LogLevel, tick_time_ns
 from collector.radio import RadioClient, RadioSample
 from collector.ticks import TickUnwrapper
@@ -358,7 +358,14 @@ def record(
         with _stop_on_signals(stop):
             radio.connect(cancel=stop)
             camera.connect(cancel=stop)
-            return _run(config, radio, camera, events, matcher, stop, console)
+            try:
+                return _run(config, radio, camera, events, matcher, stop, console)
+            except OSError as err:  # the disk filled up (or went away) while recording
+                part = config.path.with_name(config.path.name + PART_SUFFIX)
+                raise RecordingError(
+                    f"cannot write {str(part)!r} ({err.strerror or err}); free some space, then "
+                    f"salvage what was written with `dronet-collect recover {part}`"
+                ) from err
     finally:
         camera.close()
         radio.close()

@@ -20,7 +20,11 @@ import pytest
 from typer.testing import CliRunner, Result
 
 from collector.cli import app
-from tests.collector.conftest import DRONET
+from tests.collector.conftest import (
+    DRONET,
+    start_emulator,
+    start_recorder,
+)
 from tests.faults.corpus import write_corpus
 from tests.fixtures.mcap_factory import write_acquisition
 
@@ -181,3 +185,27 @@ def test_a_full_disk_is_one_line_and_leaves_nothing(
     with _tmpfs(tmp_path / "full", "size=64k") as out:
         assert_one_line_exit_2(runner.invoke(app, _args(command, good_recording, out)))
         assert not list(out.iterdir()), list(out.iterdir())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("options", ["ro,size=1m", "size=64k"], ids=["read-only", "full"])
+def test_record_to_a_read_only_or_full_disk_is_one_error_line(options: str, tmp_path: Path) -> None:
+    """The full disk keeps the ``.mcap.part`` written so far (salvageable with ``recover``,
+    as the error line says); no ``.mcap`` appears."""
+    with _tmpfs(tmp_path / "disk", options) as out:
+        emulator = start_emulator(tmp_path, "--time-scale", "2", "--seed", "1")
+        recorder = start_recorder(emulator, out, "--name", "r", "--duration", "30")
+        try:
+            _out, err = recorder.communicate(timeout=120)
+            emulator.stop()
+        finally:
+            for proc in (recorder, emulator.proc):
+                if proc.poll() is None:
+                    proc.kill()
+                    proc.wait(30)
+        assert recorder.returncode == 2, err
+        assert "Traceback" not in err
+        errors = [line for line in err.splitlines() if line.startswith("dronet-collect: error: ")]
+        assert len(errors) == 1 and err.strip().splitlines()[-1] == errors[0], err
+        assert not (out / "r.mcap").exists()
+        assert {p.name for p in out.iterdir()} <= {"r.mcap.part"}
