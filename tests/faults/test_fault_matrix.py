@@ -12,7 +12,8 @@ emulator's truth:
   POSE_TOLERANCE_M of the true pose at its true exposure (a match across a gap or an epoch
   would be off by hundreds of ms of flight);
 * the collision labels of the dataset follow the rule on the TRUE range (``range_true_mm <
-  threshold``) for at least 98 % of frames (the ToF noise flips a few at the threshold).
+  threshold``) for every frame whose true range is more than LABEL_BAND_MM from the threshold
+  (the ToF noise may flip a frame right at the threshold; those show in ``labels_agree``).
 
 The table is printed; with FAULT_MATRIX_WRITE=1 it also replaces the table of
 docs/reliability.md (between markers). Not by default: a test run in someone's work tree must
@@ -47,6 +48,7 @@ TIME_SCALE = 2
 FLIGHT_S = 24  # simulated; the recorder is up after ~3-8 s (wall) on a loaded box
 PARALLEL = 3
 POSE_TOLERANCE_M = 0.25
+LABEL_BAND_MM = 200  # true ranges this close to the threshold may be labelled either way
 REPORT = Path(__file__).resolve().parents[2] / "docs" / "reliability.md"
 # every labelled frame in the dataset once: no balancing, no augmented copies
 BUILD_TOML = "[balance]\nremove_fraction = 0.0\n[augment]\nenabled = false\n"
@@ -167,7 +169,11 @@ def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, 
         wrong += error > POSE_TOLERANCE_M
     labelled = ours.merge(truth.drop_duplicates("tick"), on="tick")
     labelled = labelled[labelled["range_valid"]]
-    agree = int((labelled["collision"] == (labelled["range_true_mm"] < threshold_mm)).sum())
+    disagree = labelled["collision"] != (labelled["range_true_mm"] < threshold_mm).astype(int)
+    agree = int((~disagree).sum())
+    # the ToF reading is noisy: only a frame clearly on one side of the threshold is wrong
+    far = (labelled["range_true_mm"] - threshold_mm).abs() > LABEL_BAND_MM
+    labels_wrong = int((disagree & far).sum())
     return {
         "fault": flight.name,
         "sent": len(truth),
@@ -181,7 +187,7 @@ def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, 
         "matched": matched,
         "matched_wrongly": wrong,
         "labels_agree": f"{agree}/{len(labelled)}",
-        "_agree": agree / max(len(labelled), 1),
+        "labels_wrong": labels_wrong,
     }
 
 
@@ -245,5 +251,5 @@ def test_fault_matrix(tmp_path: Path) -> None:
         assert row["missing_from_dataset"] == 0, row
         assert row["damaged"] == row["damaged_logged"] == row["damaged_inspect"], row
         assert row["matched_wrongly"] == 0, row
-        assert float(str(row["_agree"])) >= 0.98, row
+        assert row["labels_wrong"] == 0, row
         assert int(str(row["recorded"])) >= 0.5 * int(str(row["sent"])), row
