@@ -206,6 +206,7 @@ class StreamDecoder:
         self._epoch = 0
         self._last_tick: int | None = None
         self._typical_step: float | None = None
+        self._typical_size: float | None = None  # entropy bytes of a good frame (running mean)
         self.nina_order: NinaOrder | None = None
 
     @property
@@ -300,14 +301,21 @@ class StreamDecoder:
         order, entropy, trailer = self._split_body(body)
         (tick,) = struct.unpack("<Q", trailer)
         gaps_before = self._counts.values["gaps"]
+        learning = self._typical_step is None or self._typical_size is None
         status = self._tick_status(tick)
         jpeg = self._header.data + entropy + JPEG_EOI
         scan = ScanResult.UNSUPPORTED
         after_gap = self._counts.values["gaps"] > gaps_before
-        if (headerless or after_gap) and _MARKER_IN_ENTROPY.search(entropy) is None:
+        typical_size = self._typical_size
+        oversized = typical_size is not None and len(entropy) >= _GAP_FACTOR * typical_size
+        suspect = headerless or after_gap or learning or oversized
+        if suspect and _MARKER_IN_ENTROPY.search(entropy) is None:
             # OpenCV "decodes" a fragment (a connection that began mid-frame) or two merged
-            # frames (NINA dropped a 4-B final chunk with its footer and header, which also
-            # shows as a tick gap) without telling: walk the Huffman codes of those first
+            # frames (NINA dropped a 4-B final chunk with its footer and header: a tick gap
+            # and about twice the bytes) without telling: walk the Huffman codes of those
+            # (~4 ms a frame, so not of every frame). While the frame period and size are
+            # still being learnt (the first frames of an epoch) every frame is walked: a
+            # merge there would otherwise teach a doubled period and hide later ones.
             scan = scan_entropy(self._header.data, entropy)
             if scan is ScanResult.EXTRA:
                 self._counts.add("merged")
@@ -318,6 +326,9 @@ class StreamDecoder:
             and self._validate(jpeg, self._header.width, self._header.height)
         ):
             status = FrameStatus.UNDECODABLE
+        if status is FrameStatus.OK and not (after_gap or headerless):
+            size = len(entropy)
+            self._typical_size = size if typical_size is None else 0.8 * typical_size + 0.2 * size
         self._counts.add(status.value)
         return [self._make(tick, status, jpeg, host_ns, order, headerless, first_ns)]
 
@@ -351,6 +362,7 @@ class StreamDecoder:
             self._epoch += 1
             self._counts.add("epochs")
             self._typical_step = None
+            self._typical_size = None
             return FrameStatus.OK
         step = tick - last
         typical = self._typical_step

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import itertools
+import zlib
 
 import numpy as np
 import pytest
@@ -244,3 +245,30 @@ def test_a_dropped_4_byte_final_chunk_merges_two_frames_and_is_flagged() -> None
         (38, FrameStatus.OK),
     ]
     assert decoder.counters.merged == 1 and decoder.counters.gaps == 1
+
+
+@pytest.mark.parametrize("seed", [2, 5])
+def test_frames_merged_by_nina_never_pass_as_images(seed: int) -> None:
+    # The emulated GAP8 drops 30 % of final chunks as NINA's `size != 12` filter does
+    # (aideck-stream.md §4 row 3): frame k's entropy runs into k+1's. Seed 5 merges the second
+    # frame, before the decoder knows the frame period; both seeds merge many in a row.
+    from firmware_stubs.drone import Drone
+    from firmware_stubs.faults import parse_faults
+    from firmware_stubs.gap8 import Gap8, Gap8Config
+
+    gap8 = Gap8(Drone("u-turn", seed, parse_faults([])), Gap8Config(final_4b_rate=0.3))
+    decoder = StreamDecoder()
+    encoded: set[int] = set()
+    images = []
+    t_ns = 0
+    while t_ns < 8_000_000_000:
+        t_ns = gap8.next_event_ns()
+        for write in gap8.pop_due(t_ns):
+            if write.truth is not None:
+                encoded.add(write.truth.jpeg_crc32)
+            for frame in decoder.feed(write.data, write.t_ns):
+                if frame.status not in (FrameStatus.UNDECODABLE, FrameStatus.TRUNCATED):
+                    images.append(zlib.crc32(frame.jpeg))
+    assert len(images) > 20
+    assert decoder.counters.merged > 0
+    assert [crc for crc in images if crc not in encoded] == []  # no image the GAP8 never made
