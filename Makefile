@@ -6,7 +6,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 
-.PHONY: test check bench demo system-deps clean
+.PHONY: test check bench demo fuzz system-deps clean
 
 ## test: install everything a fresh machine lacks, then run every gate
 test: system-deps $(STAMP)
@@ -23,6 +23,10 @@ check: $(STAMP)
 ## demo: the main job with no drone: emulate + record 6 flights, build the dataset (~2 min)
 demo: $(STAMP)
 	$(BIN)/dronet-collect demo --out demo-output
+
+## fuzz: the decoders' open-ended fuzz campaign (random seeds; the test command's is derandomized)
+fuzz: $(STAMP)
+	DRONET_FUZZ_EXAMPLES=$${DRONET_FUZZ_EXAMPLES:-20000} $(BIN)/pytest -q -p no:cacheprovider tests/faults/test_fuzz_decoders.py
 
 ## bench: run every benchmark one after the other and regenerate docs/benchmarks.md
 bench: $(STAMP)

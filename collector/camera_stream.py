@@ -334,7 +334,8 @@ class StreamDecoder:
 
     def _split_body(self, body: bytes) -> tuple[NinaOrder | None, bytes, bytes]:
         """``(order, entropy, tick trailer)`` of one body, the footer cut out."""
-        if body.endswith(JPEG_EOI):  # order B: entropy ‖ TS ‖ FF D9
+        if body.endswith(JPEG_EOI) and len(body) >= TICK_TRAILER_SIZE + len(JPEG_EOI):
+            # order B: entropy ‖ TS ‖ FF D9 (a shorter body cannot hold a trailer before FF D9)
             order: NinaOrder | None = NinaOrder.B
             trailer = body[-TICK_TRAILER_SIZE - 2 : -2]
             entropy = body[: -TICK_TRAILER_SIZE - 2]

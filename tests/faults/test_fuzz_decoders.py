@@ -1,5 +1,10 @@
 """The two decoders fuzzed for a bounded time (hypothesis, max_examples, no deadline).
 
+In the test command the campaign is derandomized: it explores the same 200 examples per test
+on every run, so a CI failure always reproduces locally and a landing never fails on luck.
+``make fuzz`` runs the open-ended campaign (random seeds, ``DRONET_FUZZ_EXAMPLES`` examples per
+test, 20 000 by default); every bug it finds is pinned below as an ``@example``.
+
 * The camera byte stream (:class:`collector.camera_stream.StreamDecoder`): intact streams cut
   at arbitrary read boundaries come out byte-exact; damaged streams (flipped, inserted and
   deleted bytes, cuts, connection ends) raise nothing, and the counters account for every byte
@@ -15,6 +20,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import os
 import struct
 from typing import Any
 
@@ -23,7 +29,7 @@ import numpy as np
 from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.log import LogConfig
 from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 
 from collector.camera_stream import FrameStatus, StreamDecoder
 from collector.matching import StateSample
@@ -32,12 +38,12 @@ from collector.ticks import REORDER_TICKS, TickUnwrapper
 from schemas.wire import LOG_BLOCKS, LOG_TICK_MODULUS, LOG_TOC, LogType, NinaOrder
 from tests.collector.gap8_stream import random_jpeg, split_jpeg, stream_writes
 
+_CAMPAIGN = os.environ.get("DRONET_FUZZ_EXAMPLES")
 FUZZ = settings(
-    max_examples=200,
+    max_examples=int(_CAMPAIGN) if _CAMPAIGN else 200,
     deadline=None,
-    derandomize=False,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-)
+)  # derandomized unless DRONET_FUZZ_EXAMPLES is set: see tests/conftest.py
 STATUS_COUNTERS = ("ok", "truncated", "undecodable", "duplicate_tick")
 
 _RNG = np.random.default_rng(21)
@@ -121,6 +127,15 @@ def _damage(data: bytes, edits: list[tuple[str, int, bytes]]) -> tuple[bytearray
     cuts=st.lists(st.integers(0, 1 << 20), max_size=30),
     prefix=st.binary(max_size=600),
     with_headers=st.booleans(),
+)
+# found by CI (session 1): a 9-byte body ending in FF D9 was split as order B with a 7-byte trailer
+@example(
+    order=NinaOrder.A,
+    n=1,
+    edits=[("eoi", 5, b"\x00"), ("soi", 0, b"\x00")],
+    cuts=[],
+    prefix=b"\x00" * 5,
+    with_headers=True,
 )
 def test_a_damaged_stream_raises_nothing_and_every_byte_is_counted(
     order: NinaOrder,
