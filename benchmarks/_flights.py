@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import time
@@ -23,6 +22,7 @@ import pyarrow.parquet as pq
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap.reader import make_reader
 
+from collector import emulated
 from schemas import topics
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -30,7 +30,6 @@ RESULTS = ROOT / "benchmarks" / "results"
 CACHE = ROOT / "benchmarks" / "cache"  # gitignored: generated recordings, built datasets
 DRONET = str(Path(sys.executable).with_name("dronet-collect"))
 REPLAY_EMULATE = ROOT / "benchmarks" / "_replay_emulate.py"
-READY_PREFIX = "emulator ready "
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 PAPER_FPS = 10.0  # PULP-Dronet v3: camera frames per second
 PAPER_SAMPLE_HZ = 100.0  # PULP-Dronet v3: state log rate
@@ -64,70 +63,26 @@ def start_flight(
     return once the recorder has both links up (its ``.mcap.part`` exists). ``replay``: the
     emulator of ``_replay_emulate.py`` (pictures rendered once, then reused)."""
     out.mkdir(parents=True, exist_ok=True)
-    truth = out / f"{name}.truth"
-    program = [sys.executable, str(REPLAY_EMULATE)] if replay else [DRONET, "emulate"]
-    command = [*program, "--radio-port", "0", "--camera-port", "0"]
-    emulator = subprocess.Popen(
-        [*command, "--truth", str(truth), *emulate_args],
-        stdout=subprocess.PIPE,
-        stderr=(out / f"{name}.emulator.log").open("w"),
-        text=True,
+    program = [sys.executable, str(REPLAY_EMULATE)] if replay else None
+    emulator = emulated.start_emulator(
+        emulate_args, out / f"{name}.truth", out / f"{name}.emulator.log", program=program
     )
-    assert emulator.stdout is not None
-    line = emulator.stdout.readline()
-    if not line.startswith(READY_PREFIX):
-        emulator.kill()
-        err = (out / f"{name}.emulator.log").read_text()
-        raise RuntimeError(f"emulator did not start: {line!r} {err[-1000:]}")
-    fields = dict(part.split("=", 1) for part in line[len(READY_PREFIX) :].split())
-    recorder_log = (out / f"{name}.recorder.log").open("w")
-    recorder = subprocess.Popen(
-        [
-            DRONET,
-            "record",
-            "--radio",
-            fields["radio"],
-            "--camera",
-            fields["camera"],
-            "--out",
-            str(out),
-            "--name",
-            name,
-            "--connect-timeout",
-            "30",
-            *record_args,
-        ],
-        stdout=recorder_log,
-        stderr=subprocess.STDOUT,
-        text=True,
-        env={**os.environ, "COLUMNS": "120"},
-    )
-    part = out / f"{name}.mcap.part"
-    deadline = time.monotonic() + 90
-    while not part.exists():
-        if recorder.poll() is not None or time.monotonic() > deadline:
-            emulator.kill()
-            recorder.kill()
-            err = (out / f"{name}.recorder.log").read_text()
-            raise RuntimeError(f"recorder did not start recording: {err[-1000:]}")
-        time.sleep(0.01)
-    return Flight(emulator, recorder, out / f"{name}.mcap", truth)
+    recorder_log = out / f"{name}.recorder.log"
+    recorder = emulated.start_recorder(emulator, out, ["--name", name, *record_args], recorder_log)
+    try:
+        emulated.wait_until_recording(recorder, out / f"{name}.mcap.part")
+    except emulated.EmulatedFlightError as error:
+        emulated.kill_all(emulator.proc, recorder)
+        raise RuntimeError(f"{error}: {recorder_log.read_text()[-1000:]}") from None
+    return Flight(emulator.proc, recorder, out / f"{name}.mcap", emulator.truth)
 
 
 def stop_flight(flight: Flight, grace_s: float = 2.0) -> None:
     """SIGINT the emulator (it writes its truth), give the recorder ``grace_s`` to drain its
     sockets, then SIGINT the recorder (it finishes the MCAP). Kills what does not exit."""
-    codes = []
-    for proc, wait_s in ((flight.emulator, 60.0), (flight.recorder, 120.0)):
-        if proc is flight.recorder:
-            time.sleep(grace_s)
-        if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
-        try:
-            codes.append(proc.wait(wait_s))
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            codes.append(proc.wait(10))
+    codes = [emulated.stop_process(flight.emulator, 60.0)]
+    time.sleep(grace_s)
+    codes.append(emulated.stop_process(flight.recorder, 120.0))
     for name, code in zip(("emulator", "recorder"), codes, strict=True):
         if code != 0:
             log = flight.mcap.with_name(f"{flight.mcap.stem}.{name}.log")

@@ -15,9 +15,6 @@ from __future__ import annotations
 import json
 import os
 import resource
-import signal
-import subprocess
-import sys
 import tempfile
 import time
 import zlib
@@ -29,65 +26,28 @@ import pandas as pd
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap.reader import make_reader
 
-DRONET = str(Path(sys.executable).with_name("dronet-collect"))
+from collector.emulated import start_emulator, start_recorder, stop_process, wait_until_recording
+
 WALL_S = 6.0
 SCALES = (1, 2, 4)
 MODULUS = 1 << 24
 
 
 def _run(scale: int, tmp: Path) -> dict[str, float]:
-    truth = tmp / f"truth{scale}"
-    emulator = subprocess.Popen(
-        [
-            DRONET,
-            "emulate",
-            "--radio-port",
-            "0",
-            "--camera-port",
-            "0",
-            "--time-scale",
-            str(scale),
-            "--truth",
-            str(truth),
-            "--seed",
-            "1",
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL,
-        text=True,
-    )
-    assert emulator.stdout is not None
-    fields = dict(p.split("=", 1) for p in emulator.stdout.readline().split()[2:])
     out = tmp / f"s{scale}"
-    before = resource.getrusage(resource.RUSAGE_CHILDREN)
-    recorder = subprocess.Popen(
-        [
-            DRONET,
-            "record",
-            "--radio",
-            fields["radio"],
-            "--camera",
-            fields["camera"],
-            "--out",
-            str(out),
-            "--name",
-            "b",
-            "--meta",
-            f"emulator.time_scale={scale}",
-        ],
-        stdout=subprocess.DEVNULL,
+    emulator = start_emulator(
+        ["--time-scale", str(scale), "--seed", "1"], tmp / f"truth{scale}", tmp / f"e{scale}.log"
     )
-    while not (out / "b.mcap.part").exists():
-        if recorder.poll() is not None:
-            emulator.kill()
-            raise SystemExit(f"the recorder exited with {recorder.returncode}")
-        time.sleep(0.05)
+    truth = emulator.truth
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    recorder = start_recorder(
+        emulator, out, ["--name", "b", "--meta", f"emulator.time_scale={scale}"], tmp / "r.log"
+    )
+    wait_until_recording(recorder, out / "b.mcap.part")
     time.sleep(WALL_S)
-    emulator.send_signal(signal.SIGINT)
-    emulator.wait(120)
+    emulator.stop(120)
     time.sleep(0.3)
-    recorder.send_signal(signal.SIGINT)
-    recorder.wait(120)
+    stop_process(recorder, 120)
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu_s = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)  # both
     frames = pd.read_parquet(truth / "frames.parquet")

@@ -16,24 +16,27 @@ labels against the emulator's ground truth, and prints a summary and how to brow
 
 from __future__ import annotations
 
-import os
-import queue
+import contextlib
 import shutil
-import signal
 import subprocess
-import sys
 import threading
 import time
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO
 
 import pandas as pd
 from rich.console import Console
 from rich.table import Table
 
+from collector.emulated import (
+    EmulatedFlightError,
+    start_emulator,
+    start_recorder,
+    stop_process,
+    wait_until_recording,
+)
 from collector.errors import RecordingError
 from firmware_stubs.scenarios import SCENARIOS
 from labeling.build import BuildOutcome, build_dataset
@@ -43,7 +46,6 @@ from labeling.pulp_dronet import export_pulp_dronet
 from labeling.summary import print_build_summary
 from schemas.wire import NOMINAL_FPS
 
-READY_PREFIX = "emulator ready "
 MARKER = ".dronet-collect-demo"  # marks a directory the demo may replace
 # A spread over the metadata axes: indoor/outdoor, straight/turns/mixed, no/objects/pedestrians,
 # overpassing/stand-still, dark/normal/bright/mixed light, 0.5/1.0/1.5 m.
@@ -97,28 +99,11 @@ def plan_flights(settings: DemoSettings) -> list[Flight]:
     return [Flight(f"demo-{i:02d}-{name}", name, settings.seed + i) for i, name in enumerate(names)]
 
 
-def _command() -> list[str]:
-    """This very dronet-collect, whichever way it was started."""
-    return [sys.executable, "-m", "collector"]
-
-
-def _pump(stream: IO[str], log: IO[str], lines: queue.Queue[str] | None) -> None:
-    for line in stream:
-        log.write(line)
-        log.flush()
-        if lines is not None:
-            lines.put(line)
-
-
-def _start_emulator(
-    flight: Flight, settings: DemoSettings, truth: Path, logs: Path
-) -> tuple[subprocess.Popen[str], str, str]:
+def _emulate_args(flight: Flight, settings: DemoSettings) -> list[str]:
     # Simulated time runs from process start; the recorder stops first, then SIGINT ends the
     # emulator (which writes the truth). The margin covers connecting at any time scale.
     sim_duration_s = settings.duration_s + 60.0 * settings.time_scale
-    args = [
-        *_command(),
-        "emulate",
+    return [
         "--scenario",
         flight.scenario,
         "--seed",
@@ -127,43 +112,7 @@ def _start_emulator(
         f"{settings.time_scale:g}",
         "--duration",
         f"{sim_duration_s:g}",
-        "--radio-port",
-        "0",
-        "--camera-port",
-        "0",
-        "--truth",
-        str(truth),
     ]
-    log = (logs / f"{flight.acquisition_id}.emulator.log").open("w")
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=log, text=True)
-    assert proc.stdout is not None
-    lines: queue.Queue[str] = queue.Queue()
-    threading.Thread(target=_pump, args=(proc.stdout, log, lines), daemon=True).start()
-    deadline = time.monotonic() + START_TIMEOUT_S
-    while True:
-        try:
-            line = lines.get(timeout=0.2)
-        except queue.Empty:
-            if proc.poll() is not None or time.monotonic() > deadline:
-                proc.kill()
-                raise DemoError(
-                    f"the emulator for {flight.acquisition_id!r} did not start; see "
-                    f"{str(logs / (flight.acquisition_id + '.emulator.log'))!r}"
-                ) from None
-            continue
-        if line.startswith(READY_PREFIX):
-            fields = dict(part.split("=", 1) for part in line[len(READY_PREFIX) :].split())
-            return proc, fields["radio"], fields["camera"]
-
-
-def _stop(proc: subprocess.Popen[str], timeout_s: float = 60.0) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGINT)
-    try:
-        return proc.wait(timeout_s)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        return proc.wait(10)
 
 
 _STARTUP = threading.Lock()  # one flight connects at a time: starts are the CPU-heavy part
@@ -171,29 +120,17 @@ SETTLE_S = 1.0  # after the recording file appears, before the next flight may s
 MIN_FRAME_SHARE = 0.5  # fewer frames than this share of duration x fps: fly it again
 
 
-def _record_args(
-    flight: Flight, settings: DemoSettings, radio: str, camera: str, sessions: Path
-) -> list[str]:
+def _record_args(flight: Flight, settings: DemoSettings) -> list[str]:
     spec = SCENARIOS[flight.scenario]
     chars = spec.characteristics.to_metadata()
     meta = [f"{k}={v}" for k, v in chars.items() if v and k != "date"]
     meta += [f"emulator.scenario={flight.scenario}", f"emulator.seed={flight.seed}"]
     meta += [f"emulator.time_scale={settings.time_scale:g}"]
     return [
-        *_command(),
-        "record",
-        "--radio",
-        radio,
-        "--camera",
-        camera,
-        "--out",
-        str(sessions),
         "--name",
         flight.acquisition_id,
         "--duration",
         f"{settings.duration_s / settings.time_scale:g}",
-        "--connect-timeout",
-        "30",
         *(arg for m in meta for arg in ("--meta", m)),
     ]
 
@@ -206,22 +143,25 @@ def _fly_once(flight: Flight, settings: DemoSettings, root: Path) -> FlightResul
     log_path = logs / f"{flight.acquisition_id}.recorder.log"
     part = sessions / f"{flight.acquisition_id}.mcap.part"
     with _STARTUP:
-        emulator, radio, camera = _start_emulator(flight, settings, truth, logs)
-        log = log_path.open("w")
-        env = {**os.environ, "COLUMNS": "120"}
-        args = _record_args(flight, settings, radio, camera, sessions)
-        recorder = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT, text=True, env=env)
-        deadline = time.monotonic() + START_TIMEOUT_S
-        while not part.exists() and recorder.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.05)
+        try:
+            emulator = start_emulator(
+                _emulate_args(flight, settings),
+                truth,
+                logs / f"{flight.acquisition_id}.emulator.log",
+                timeout_s=START_TIMEOUT_S,
+            )
+        except EmulatedFlightError as error:
+            raise DemoError(f"flight {flight.acquisition_id!r}: {error}") from None
+        recorder = start_recorder(emulator, sessions, _record_args(flight, settings), log_path)
+        with contextlib.suppress(EmulatedFlightError):  # the exit code below tells, the log too
+            wait_until_recording(recorder, part, START_TIMEOUT_S)
         time.sleep(SETTLE_S)
     try:
         code = recorder.wait(settings.duration_s / settings.time_scale + START_TIMEOUT_S)
     except subprocess.TimeoutExpired:
-        code = _stop(recorder)
+        code = stop_process(recorder)
     finally:
-        log.close()
-        emulator_code = _stop(emulator)
+        emulator_code = emulator.stop()
     if code != 0:
         raise DemoError(
             f"recording {flight.acquisition_id!r} failed (exit {code}); see {str(log_path)!r}"
@@ -246,7 +186,8 @@ def fly(flight: Flight, settings: DemoSettings, root: Path) -> FlightResult:
     try:
         result = _fly_once(flight, settings, root)
     except DemoError:  # e.g. the recorder gave up on a lost link (exit 3)
-        log.rename(log.with_suffix(".failed.log"))
+        if log.exists():
+            log.rename(log.with_suffix(".failed.log"))
         for suffix in (".mcap", ".mcap.part"):
             (root / "sessions" / f"{flight.acquisition_id}{suffix}").unlink(missing_ok=True)
         return _fly_once(flight, settings, root)

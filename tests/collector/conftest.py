@@ -6,98 +6,48 @@ import fcntl
 import json
 import os
 import shutil
-import signal
 import subprocess
 import sys
-import time
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
+from collector import emulated
+from collector.emulated import EmulatorProcess
+
 DRONET = str(Path(sys.executable).with_name("dronet-collect"))
 NODE_DIR = Path(__file__).with_name("node")
-READY_PREFIX = "emulator ready "
 # The emulator's executable; another build of it can be tested by pointing this elsewhere.
-EMULATE_BIN = os.environ.get("DRONET_EMULATE_BIN", DRONET)
+EMULATE_BIN = os.environ.get("DRONET_EMULATE_BIN")
 
-
-@dataclass
-class Emulator:
-    proc: subprocess.Popen[str]
-    radio_uri: str
-    camera_uri: str
-    started_s: float  # time.monotonic() when the ready line arrived (sim time started before)
-    started_wall_ns: int  # time.time_ns() at the same moment
-    truth: Path
-
-    def stop(self, timeout_s: float = 30) -> None:
-        """SIGINT (writes the truth) unless it already exited; wait for exit 0."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGINT)
-        assert self.proc.wait(timeout_s) == 0, self.proc.stderr.read() if self.proc.stderr else ""
+Emulator = EmulatorProcess
 
 
 def start_emulator(tmp_path: Path, *args: str) -> Emulator:
-    truth = tmp_path / "truth"
-    proc = subprocess.Popen(
-        [
-            EMULATE_BIN,
-            "emulate",
-            "--radio-port",
-            "0",
-            "--camera-port",
-            "0",
-            "--truth",
-            str(truth),
-            *args,
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-    )
-    assert proc.stdout is not None
-    line = proc.stdout.readline()  # blocks until ready (or the process dies: "")
-    started_s, started_wall_ns = time.monotonic(), time.time_ns()
-    if not line.startswith(READY_PREFIX):
-        proc.kill()
-        pytest.fail(f"emulator did not start: {line!r} {proc.stderr.read() if proc.stderr else ''}")
-    fields = dict(part.split("=", 1) for part in line[len(READY_PREFIX) :].split())
-    return Emulator(proc, fields["radio"], fields["camera"], started_s, started_wall_ns, truth)
+    """``emulate`` with its truth in ``tmp_path/truth`` and its log beside it."""
+    program = [EMULATE_BIN, "emulate"] if EMULATE_BIN else None
+    try:
+        return emulated.start_emulator(
+            args, tmp_path / "truth", tmp_path / "emulator.log", program=program
+        )
+    except emulated.EmulatedFlightError as error:
+        pytest.fail(str(error))
 
 
 def start_recorder(emulator: Emulator, out: Path, *args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(
-        [
-            DRONET,
-            "record",
-            "--radio",
-            emulator.radio_uri,
-            "--camera",
-            emulator.camera_uri,
-            "--out",
-            str(out),
-            "--connect-timeout",
-            "20",
-            *args,
-        ],
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
-        env={**os.environ, "COLUMNS": "120"},
-    )
+    """``record`` against ``emulator``, its output on pipes (``communicate`` reads them)."""
+    return emulated.start_recorder(emulator, out, args, connect_timeout_s=20)
 
 
 def wait_until_recording(
     recorder: subprocess.Popen[str], part: Path, timeout_s: float = 60
 ) -> None:
-    """The recorder creates its ``.mcap.part`` once both links are up."""
-    deadline = time.monotonic() + timeout_s
-    while not part.exists():
-        assert recorder.poll() is None, recorder.stderr.read() if recorder.stderr else ""
-        assert time.monotonic() < deadline, f"{part} did not appear within {timeout_s} s"
-        time.sleep(0.05)
+    try:
+        emulated.wait_until_recording(recorder, part, timeout_s)
+    except emulated.EmulatedFlightError as error:
+        err = recorder.stderr.read() if recorder.stderr and recorder.poll() is not None else ""
+        pytest.fail(f"{error}: {err[-800:]}")
 
 
 @pytest.fixture

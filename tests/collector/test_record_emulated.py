@@ -96,7 +96,7 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Emulator, st
     try:
         wait_until_recording(recorder, tmp / "sessions" / "flight.mcap.part")
         time.sleep(FLIGHT_S)
-        emulator.stop()
+        assert emulator.stop() == 0, emulator.log_tail()
         time.sleep(0.5)
         recorder.send_signal(signal.SIGINT)
         out, err = recorder.communicate(timeout=60)
@@ -212,7 +212,7 @@ def test_kill_9_then_recover_keeps_everything_older_than_2_s(tmp_path: Path) -> 
         recorder.send_signal(signal.SIGKILL)
         killed_wall_ns = time.time_ns()
         recorder.wait(30)
-        emulator.stop()
+        assert emulator.stop() == 0, emulator.log_tail()
     finally:
         for proc in (recorder, emulator.proc):
             if proc.poll() is None:
@@ -253,7 +253,7 @@ def test_sigterm_finishes_the_file_cleanly(tmp_path: Path) -> None:
         time.sleep(2)
         recorder.send_signal(signal.SIGTERM)
         _out, err = recorder.communicate(timeout=60)
-        emulator.stop()
+        assert emulator.stop() == 0, emulator.log_tail()
     finally:
         for proc in (recorder, emulator.proc):
             if proc.poll() is None:
@@ -291,7 +291,7 @@ def test_faults_order_b_wrap_reboot_drops_merges_reconnect(tmp_path: Path) -> No
     try:
         wait_until_recording(recorder, tmp_path / "sessions" / "faults.mcap.part")
         time.sleep(max(0.0, 18 - (time.monotonic() - emulator.started_s)))
-        emulator.stop()
+        assert emulator.stop() == 0, emulator.log_tail()
         time.sleep(0.5)
         recorder.send_signal(signal.SIGINT)
         _out, err = recorder.communicate(timeout=60)

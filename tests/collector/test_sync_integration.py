@@ -42,7 +42,7 @@ def test_online_equals_resync_and_nothing_matches_across_a_reboot(
         "--meta", f"emulator.time_scale={scale}",
     )  # fmt: skip
     assert recorder.wait(timeout=180) == 0, recorder.stderr.read() if recorder.stderr else ""
-    emulator.stop()
+    assert emulator.stop() == 0, emulator.log_tail()
     mcap = out / "acq.mcap"
     resynced = tmp_path / "resync.mcap"
     done = subprocess.run(

@@ -197,7 +197,7 @@ def test_record_to_a_read_only_or_full_disk_is_one_error_line(options: str, tmp_
         recorder = start_recorder(emulator, out, "--name", "r", "--duration", "30")
         try:
             _out, err = recorder.communicate(timeout=120)
-            emulator.stop()
+            assert emulator.stop() == 0, emulator.log_tail()
         finally:
             for proc in (recorder, emulator.proc):
                 if proc.poll() is None:

@@ -111,7 +111,7 @@ def test_kill_9_of_the_recorder_at_random_moments_loses_at_most_2_s(tmp_path: Pa
                 recorder.wait(30)
             finally:
                 _stop_all(recorder)
-        emulator.stop()
+        assert emulator.stop() == 0, emulator.log_tail()
     finally:
         _stop_all(emulator.proc)
     frames = pd.read_parquet(emulator.truth / "frames.parquet")
@@ -175,7 +175,7 @@ def test_kill_9_of_the_emulator_the_recorder_logs_it_and_resumes_in_the_same_fil
         assert recorder.poll() is None, "the recorder must survive the drone's death"
         second = emulate("second", "4")
         time.sleep(8)  # reconnect (backoff <= 2 s, cflib handshake) and record a few seconds
-        second.stop()
+        assert second.stop() == 0, second.log_tail()
         time.sleep(0.5)
         recorder.send_signal(signal.SIGINT)
         _out, err = recorder.communicate(timeout=60)

@@ -108,7 +108,7 @@ def _fly(root: Path, index: int, name: str) -> Flight:
     )
     try:
         emulator.proc.wait(FLIGHT_S / TIME_SCALE + 60)
-        emulator.stop()
+        assert emulator.stop() == 0, emulator.log_tail()
         time.sleep(0.5)
         recorder.send_signal(signal.SIGINT)
         _out, err = recorder.communicate(timeout=60)
