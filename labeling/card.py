@@ -42,7 +42,8 @@ from labeling.stats import Baselines, baselines, split_bin_counts, yaw_histogram
 if TYPE_CHECKING:
     from labeling.build import BuildOutcome
 
-DEFAULT_TEMPLATE = Path(__file__).resolve().parents[1] / "data_card.md"
+# the top-level data_card.md, shipped inside the package through the link labeling/data_card.md
+DEFAULT_TEMPLATE = Path(__file__).with_name("data_card.md")
 FRACTION_TOLERANCE = 0.03  # a split more than 3 points off its target is a known limitation
 
 
