@@ -6,9 +6,12 @@ import fcntl
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import time
 from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
@@ -48,6 +51,26 @@ def wait_until_recording(
     except emulated.EmulatedFlightError as error:
         err = recorder.stderr.read() if recorder.stderr and recorder.poll() is not None else ""
         pytest.fail(f"{error}: {err[-800:]}")
+
+
+def land(
+    emulator: Emulator, recorder: subprocess.Popen[str], grace_s: float = 0.5
+) -> tuple[str, str]:
+    """End a flight: stop the emulator (it writes its truth), give the recorder ``grace_s`` to
+    drain its sockets, SIGINT it (it finishes the file); the recorder's (stdout, stderr)."""
+    assert emulator.stop() == 0, emulator.log_tail()
+    time.sleep(grace_s)
+    recorder.send_signal(signal.SIGINT)
+    return recorder.communicate(timeout=60)
+
+
+@contextmanager
+def flying(emulator: Emulator, recorder: subprocess.Popen[str]) -> Iterator[None]:
+    """Whatever happens in the block, neither process outlives it."""
+    try:
+        yield
+    finally:
+        emulated.kill_all(recorder, emulator.proc)
 
 
 @pytest.fixture

@@ -30,6 +30,8 @@ from schemas.wire import LOG_BLOCKS, LOG_TICK_MODULUS
 from tests.collector.conftest import (
     DRONET,
     Emulator,
+    flying,
+    land,
     read_with_node,
     start_emulator,
     start_recorder,
@@ -93,17 +95,10 @@ def flight(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Emulator, st
     recorder = start_recorder(
         emulator, tmp / "sessions", "--name", "flight", "--meta", "light=dark"
     )
-    try:
+    with flying(emulator, recorder):
         wait_until_recording(recorder, tmp / "sessions" / "flight.mcap.part")
         time.sleep(FLIGHT_S)
-        assert emulator.stop() == 0, emulator.log_tail()
-        time.sleep(0.5)
-        recorder.send_signal(signal.SIGINT)
-        out, err = recorder.communicate(timeout=60)
-    finally:
-        for proc in (recorder, emulator.proc):
-            if proc.poll() is None:
-                proc.kill()
+        out, err = land(emulator, recorder)
     assert recorder.returncode == 0, err
     return tmp / "sessions" / "flight.mcap", emulator, out
 
@@ -206,17 +201,13 @@ def test_kill_9_then_recover_keeps_everything_older_than_2_s(tmp_path: Path) -> 
     emulator = start_emulator(tmp_path, "--seed", "5")
     recorder = start_recorder(emulator, tmp_path / "sessions", "--name", "killed")
     part = tmp_path / "sessions" / "killed.mcap.part"
-    try:
+    with flying(emulator, recorder):
         wait_until_recording(recorder, part)
         time.sleep(kill_after_s)
         recorder.send_signal(signal.SIGKILL)
         killed_wall_ns = time.time_ns()
         recorder.wait(30)
         assert emulator.stop() == 0, emulator.log_tail()
-    finally:
-        for proc in (recorder, emulator.proc):
-            if proc.poll() is None:
-                proc.kill()
     assert part.exists() and not (tmp_path / "sessions" / "killed.mcap").exists()
     out = tmp_path / "recovered.mcap"
     proc = subprocess.run(
@@ -248,16 +239,12 @@ def test_kill_9_then_recover_keeps_everything_older_than_2_s(tmp_path: Path) -> 
 def test_sigterm_finishes_the_file_cleanly(tmp_path: Path) -> None:
     emulator = start_emulator(tmp_path, "--time-scale", "4", "--seed", "2")
     recorder = start_recorder(emulator, tmp_path / "sessions", "--name", "term")
-    try:
+    with flying(emulator, recorder):
         wait_until_recording(recorder, tmp_path / "sessions" / "term.mcap.part")
         time.sleep(2)
         recorder.send_signal(signal.SIGTERM)
         _out, err = recorder.communicate(timeout=60)
         assert emulator.stop() == 0, emulator.log_tail()
-    finally:
-        for proc in (recorder, emulator.proc):
-            if proc.poll() is None:
-                proc.kill()
     assert recorder.returncode == 0, err
     path = tmp_path / "sessions" / "term.mcap"
     assert len(_messages(path)[topics.CAMERA_IMAGE]) > 5
@@ -288,17 +275,10 @@ def test_faults_order_b_wrap_reboot_drops_merges_reconnect(tmp_path: Path) -> No
         tmp_path, "--seed", "11", *[a for f in faults for a in ("--fault", f)]
     )
     recorder = start_recorder(emulator, tmp_path / "sessions", "--name", "faults")
-    try:
+    with flying(emulator, recorder):
         wait_until_recording(recorder, tmp_path / "sessions" / "faults.mcap.part")
         time.sleep(max(0.0, 18 - (time.monotonic() - emulator.started_s)))
-        assert emulator.stop() == 0, emulator.log_tail()
-        time.sleep(0.5)
-        recorder.send_signal(signal.SIGINT)
-        _out, err = recorder.communicate(timeout=60)
-    finally:
-        for proc in (recorder, emulator.proc):
-            if proc.poll() is None:
-                proc.kill()
+        _out, err = land(emulator, recorder)
     assert recorder.returncode == 0, err
     path = tmp_path / "sessions" / "faults.mcap"
     messages = _messages(path)
