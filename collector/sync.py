@@ -33,7 +33,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from collector.errors import SyncError
-from collector.sync_clock import ClockLine, EpochRule, EpochTracker, fit_clock_line
+from collector.sync_clock import ClockLine, EpochRule, EpochTracker, fit_plausible_line
+from collector.sync_exposure import AeModel, ExposureTracker, anchor_offset, exposure_ns
 from collector.sync_latency import (
     LatencyEstimate,
     LatencySource,
@@ -76,9 +77,13 @@ class SyncConfig:
     # it is coded and latches the tick after the last one, so first chunk → latch is measured on
     # the host. A robust line span = a + b·entropy bytes over the calibration window gives each
     # frame latency = fixed + a + b·(bytes + one chunk): the first chunk's own coding time is the
-    # one chunk the span misses. The fixed part is readout (8 ms, Himax HM01B0 at QVGA) + half
-    # the exposure (8 ms typical indoors) − NINA forwarding the final packet (~0.4 ms).
-    stream_fixed_ns: int = 11_600_000
+    # one chunk the span misses. The fixed part is readout (8 ms, Himax HM01B0 at QVGA) − NINA
+    # forwarding the final packet (~0.4 ms); half the frame's exposure is added to it.
+    stream_fixed_ns: int = 7_600_000
+    # The exposure (not on the wire): reconstructed from image brightness through the camera's
+    # AE loop (collector.sync_exposure), or fixed for a drone with a set exposure.
+    ae: AeModel = field(default_factory=AeModel)
+    exposure_ns: int | None = None
     stream_chunk_bytes: int = 785  # mean non-final chunk (765–1024 B, mostly 770–800)
     stream_overhead_bytes: int = 308  # header (306 B) + footer in CameraFrame.size_bytes
     stream_min_frames: int = 20  # frames with a measured span needed to use them
@@ -90,6 +95,8 @@ class SyncConfig:
     window_ticks: int = 128  # each segment is fitted on ±2 s of samples
     reorder_ticks: int = 32  # a tick this far behind is a late packet, further is a new epoch
     consistency_ticks: int = 8  # a frame whose host time disagrees more is not in this epoch
+    max_delay_ticks: int = 100  # ...unless late by at most this (1.5 s: a stalled host)
+    max_drift_ppm: float = 10_000.0  # a fitted tick rate beyond ±1 %: bursty arrivals, refit
     anchor_ticks: int = 640  # tick 0's host time: one line over the epoch's first ~10 s
     hold_host_ns: int = 2_000_000_000  # how long (host ns) the camera may lag the radio online
 
@@ -99,6 +106,7 @@ class SyncConfig:
             nominal_tick_ns=self.nominal_tick_ns,
             time_scale=self.time_scale,
             modulus=modulus,
+            max_delay_ticks=self.max_delay_ticks,
         )
 
 
@@ -159,6 +167,7 @@ class FrameTable:
     ok: NDArray[np.bool_]  # decoded fine and its tick is trustworthy
     first_byte_ns: I64 | None = None  # host time of the first entropy bytes (−1: unknown)
     size_bytes: I64 | None = None  # CameraFrame.size_bytes
+    mean_linear: F64 | None = None  # mean linear intensity of the decoded image (NaN: unknown)
 
 
 @dataclass(frozen=True, slots=True)
@@ -199,6 +208,7 @@ def synchronise(frames: FrameTable, states: Sequence[StateTable], config: SyncCo
             bool(frames.ok[j]),
             first_byte_ns=-1 if frames.first_byte_ns is None else int(frames.first_byte_ns[j]),
             size_bytes=0 if frames.size_bytes is None else int(frames.size_bytes[j]),
+            mean_linear=math.nan if frames.mean_linear is None else float(frames.mean_linear[j]),
         )
     matches = engine.finish()
     return SyncResult(tuple(matches), engine.summary(), engine)
@@ -226,6 +236,7 @@ class _Frame:
     consistent: bool = False
     span_ns: float = math.nan  # first entropy bytes → last bytes, device ns (NaN: unknown)
     entropy_bytes: float = math.nan  # JPEG size minus header and footer (NaN: unknown)
+    ae_log: float = math.nan  # relative log exposure from the AE reconstruction
 
 
 @dataclass(slots=True)
@@ -285,6 +296,8 @@ class SyncEngine:
         self._calib_pairs: list[tuple[float, float, float, int]] = []  # prev latch, latch, shift, e
         self._latency: LatencyEstimate | None = None
         self._stream_line: StreamLine | None = None
+        self._exposure = ExposureTracker(config.ae)
+        self._ae_offset = math.log(config.ae.typical_ns)
         if config.latency_ns is not None:
             self._latency = LatencyEstimate(
                 config.latency_ns, LatencySource.CONFIGURED, math.nan, 0, math.nan
@@ -356,11 +369,13 @@ class SyncEngine:
         *,
         first_byte_ns: int = -1,
         size_bytes: int = 0,
+        mean_linear: float = math.nan,
     ) -> None:
         """One camera frame (``tick`` −1 or ``ok`` False: it cannot be matched).
 
         ``first_byte_ns``: host time of its first entropy bytes (−1: unknown), ``size_bytes``
-        the JPEG's size: together they give the frame's stream-span latency.
+        the JPEG's size: together they give the frame's stream-span latency; ``mean_linear``
+        (:func:`collector.sync_exposure.linear_mean` of the decoded image) its exposure.
         """
         self._frame_watermark = max(self._frame_watermark, host_ns)
         ok = ok and tick > 0
@@ -368,6 +383,7 @@ class SyncEngine:
         if ok:
             _, camera_epoch, _ = self._camera_epochs.push(tick, host_ns)
         frame = _Frame(self._next_rank, seq, tick, host_ns, shift_px, ok, camera_epoch)
+        frame.ae_log = self._exposure.push(seq, mean_linear)
         entropy = size_bytes - self.config.stream_overhead_bytes
         if ok and entropy > 0:  # (the recorder hands its matcher decodable JPEGs only)
             frame.entropy_bytes = float(entropy)
@@ -376,15 +392,21 @@ class SyncEngine:
         self._frames[frame.rank] = frame
         self._next_rank += 1
 
-    def _stream_latency(self, entropy_bytes: float) -> float:
-        """Latch − exposure of a frame of this size from the stream line (device ns)."""
+    def _stream_latency(self, frame: _Frame) -> float:
+        """Latch − mid-exposure of a frame from the stream line and its exposure (device ns)."""
         cfg = self.config
         line = self._stream_line
         assert line is not None
         encode = line.intercept_ns + line.slope_ns_per_byte * (
-            entropy_bytes + cfg.stream_chunk_bytes
+            frame.entropy_bytes + cfg.stream_chunk_bytes
         )
-        return min(max(cfg.stream_fixed_ns + encode, 0.0), float(cfg.latency_max_ns))
+        latency = cfg.stream_fixed_ns + encode + self._exposure_of(frame) / 2
+        return min(max(latency, 0.0), float(cfg.latency_max_ns))
+
+    def _exposure_of(self, frame: _Frame) -> float:
+        if self.config.exposure_ns is not None:
+            return float(self.config.exposure_ns)
+        return exposure_ns(frame.ae_log, self._ae_offset, self.config.ae)
 
     def _open_epoch(self, epoch: int, host_ns: int, tick: int) -> None:
         for ep in self._epochs.values():
@@ -469,10 +491,11 @@ class SyncEngine:
             if z == 0:
                 self._close_frames(ep)
                 return
-            line = fit_clock_line(
+            line = fit_plausible_line(
                 ep.tick[:z],
                 ep.host[:z] - ep.first_host_ns,
                 nominal_slope_ns=cfg.nominal_tick_ns / cfg.time_scale,
+                max_drift_ppm=cfg.max_drift_ppm,
             )
             ep.anchor = line.intercept_ns
         while True:
@@ -504,6 +527,8 @@ class SyncEngine:
                 time_scale=cfg.time_scale,
                 nominal_tick_ns=cfg.nominal_tick_ns,
                 consistency_ticks=cfg.consistency_ticks,
+                max_late_ticks=cfg.max_delay_ticks,
+                max_drift_ppm=cfg.max_drift_ppm,
             )
             if not self._frames_ready(inp, hi_tick, ep.first_host_ns):
                 return
@@ -540,7 +565,9 @@ class SyncEngine:
         if self._finishing:
             return True
         line = window_line(inp)
-        slack = (self.config.consistency_ticks + 0.5) * line.slope_ns
+        slack = (max(self.config.consistency_ticks, self.config.max_delay_ticks) + 0.5) * (
+            line.slope_ns
+        )
         bound = origin_ns + line.intercept_ns + line.slope_ns * hi_tick + slack
         if self._state_watermark < bound:
             return False
@@ -618,8 +645,11 @@ class SyncEngine:
         if line is None:
             return image
         self._stream_line = line
-        sizes = [f.entropy_bytes for f in window if math.isfinite(f.entropy_bytes)]
-        values = np.asarray([self._stream_latency(b) for b in sizes], dtype=np.float64)
+        self._ae_offset = anchor_offset(
+            np.asarray([f.ae_log for f in window], dtype=np.float64), self.config.ae
+        )
+        sized = [f for f in window if math.isfinite(f.entropy_bytes)]
+        values = np.asarray([self._stream_latency(f) for f in sized], dtype=np.float64)
         return LatencyEstimate(
             round(float(np.median(values))),
             LatencySource.STREAM,
@@ -633,7 +663,7 @@ class SyncEngine:
     def _frame_latency(self, frame: _Frame) -> float:
         assert self._latency is not None
         if self._latency.source is LatencySource.STREAM and math.isfinite(frame.entropy_bytes):
-            return self._stream_latency(frame.entropy_bytes)
+            return self._stream_latency(frame)
         return float(self._latency.latency_ns)
 
     def _fit_image_latency(self) -> LatencyEstimate:

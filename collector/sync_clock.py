@@ -42,7 +42,8 @@ class EpochRule:
     reorder_ticks: int = 32  # a tick this far behind the newest one is reordering, not a reboot
     nominal_tick_ns: int = TICK_PERIOD_NS
     time_scale: float = 1.0  # device ns per host ns (the emulator's --time-scale K)
-    drift_tolerance: float = 0.05  # relative disagreement of ticks and host time allowed
+    drift_tolerance: float = 0.01  # how fast (per tick) the fastest arrivals may fall behind
+    max_delay_ticks: int = 100  # a message this late (1.5 s: a stalled host) or early: new epoch
     modulus: int | None = LOG_TICK_MODULUS  # 2**24 for log packets, None for the u64 trailer
 
 
@@ -58,10 +59,14 @@ class EpochAssignment:
 def assign_epochs(raw_ticks: I64, host_ns: I64, rule: EpochRule) -> EpochAssignment:
     """Unwrap ticks and split them into epochs, causally, in arrival order.
 
-    A message continues the current epoch when its tick (taken modulo ``rule.modulus`` nearest to
-    what the host clock predicts) agrees with the host clock within the tolerance and is at most
-    ``reorder_ticks`` behind the newest accepted tick; otherwise it starts a new epoch (an STM32
-    reboot restarts its counter; tick 0 is the value before the sync pulse and is never accepted).
+    Host arrivals are only ever delayed, so the reference is the *lower envelope* of
+    ``host − tick·period`` (the fastest arrivals so far, allowed to rise by ``drift_tolerance``
+    per tick for a slow clock), not the last message: a host that stalls and then reads a
+    backlog in one burst delays those messages but does not break the epoch. A message continues
+    the current epoch when its tick (taken modulo ``rule.modulus`` nearest to what the envelope
+    predicts) is at most ``reorder_ticks`` behind the newest accepted tick and its lateness against
+    the envelope is within ±``max_delay_ticks``; otherwise it starts a new epoch (an STM32 reboot
+    restarts its counter; tick 0 is the value before the sync pulse and is never accepted).
     Causal by design: an online matcher gets the same answer message by message.
     """
     raw = np.asarray(raw_ticks, dtype=np.int64)
@@ -80,14 +85,14 @@ def assign_epochs(raw_ticks: I64, host_ns: I64, rule: EpochRule) -> EpochAssignm
 class EpochTracker:
     """The causal state behind :func:`assign_epochs` (one message at a time, O(1) memory)."""
 
-    __slots__ = ("_epoch", "_last_host", "_last_tick", "_max_tick", "_rule", "_started")
+    __slots__ = ("_envelope_ns", "_epoch", "_max_tick", "_origin_host", "_rule", "_started")
 
     def __init__(self, rule: EpochRule) -> None:
         self._rule = rule
         self._epoch = -1
         self._started = False
-        self._last_tick = 0
-        self._last_host = 0
+        self._origin_host = 0
+        self._envelope_ns = 0.0  # min of (host − origin)·scale − tick·nominal, at _max_tick
         self._max_tick = 0
 
     @property
@@ -105,25 +110,29 @@ class EpochTracker:
             return 0, max(self._epoch, 0), False
         if not self._started:
             return self._start(raw_tick, host_ns)
-        elapsed = (host_ns - self._last_host) * rule.time_scale / rule.nominal_tick_ns
-        expected = self._last_tick + elapsed
+        nominal = rule.nominal_tick_ns
+        host = (host_ns - self._origin_host) * rule.time_scale
+        expected = (host - self._envelope_ns) / nominal  # the tick of an undelayed arrival
         if rule.modulus is None:
             tick = raw_tick
         else:
             wraps = round((expected - raw_tick) / rule.modulus)
             tick = raw_tick + wraps * rule.modulus
-        tolerance = rule.reorder_ticks + rule.drift_tolerance * abs(elapsed)
-        if abs(tick - expected) > tolerance or tick < self._max_tick - rule.reorder_ticks:
+        lateness_ticks = expected - tick
+        if tick < self._max_tick - rule.reorder_ticks or abs(lateness_ticks) > rule.max_delay_ticks:
             return self._start(raw_tick, host_ns)
-        self._last_tick, self._last_host = tick, host_ns
-        self._max_tick = max(self._max_tick, tick)
+        if tick > self._max_tick:
+            self._envelope_ns += rule.drift_tolerance * nominal * (tick - self._max_tick)
+            self._max_tick = tick
+        self._envelope_ns = min(self._envelope_ns, host - tick * nominal)
         return tick, self._epoch, True
 
     def _start(self, raw_tick: int, host_ns: int) -> tuple[int, int, bool]:
         self._epoch += 1
         self._started = True
-        self._last_tick = self._max_tick = raw_tick
-        self._last_host = host_ns
+        self._max_tick = raw_tick
+        self._origin_host = host_ns
+        self._envelope_ns = -float(raw_tick) * self._rule.nominal_tick_ns
         return raw_tick, self._epoch, True
 
 
@@ -176,6 +185,52 @@ def fit_clock_line(tick: I64, host_ns: I64, *, nominal_slope_ns: float) -> Clock
             break
         slope, intercept = _lstsq_line(xc[keep], y[keep])
     return ClockLine(intercept - slope * x0, slope, sigma, int(x.size))
+
+
+def fit_plausible_line(
+    tick: I64,
+    host_ns: I64,
+    *,
+    nominal_slope_ns: float,
+    max_drift_ppm: float,
+    previous: ClockLine | None = None,
+) -> ClockLine:
+    """:func:`fit_clock_line`, with a guard on the rate: a GAP8 tick is 15 ms ± a few 1000 ppm.
+
+    A slope further than ``max_drift_ppm`` from nominal is a fit broken by bursty arrivals (a
+    stalled host reading its backlog at once: one packet in five seconds late by up to the
+    stall); then the line through the *lower envelope* (the least-delayed arrival of every 4
+    ticks: arrivals are only ever delayed) is used, and if that is implausible too, the previous
+    segment's slope or the nominal one, through the median offset.
+    """
+    line = fit_clock_line(tick, host_ns, nominal_slope_ns=nominal_slope_ns)
+    if _plausible(line.slope_ns, nominal_slope_ns, max_drift_ppm):
+        return line
+    x = np.asarray(tick, dtype=np.int64)
+    y = np.asarray(host_ns, dtype=np.float64)
+    if x.size >= 8:
+        key = (x - x.min()) // 4
+        lag = y - nominal_slope_ns * (x - x.min()).astype(np.float64)
+        order = np.lexsort((lag, key))
+        first = np.ones(order.size, dtype=np.bool_)
+        first[1:] = key[order][1:] != key[order][:-1]
+        pick = order[first]  # the least-delayed message of every 4-tick bin
+        env = fit_clock_line(
+            x[pick], np.asarray(host_ns, dtype=np.int64)[pick], nominal_slope_ns=nominal_slope_ns
+        )
+        if _plausible(env.slope_ns, nominal_slope_ns, max_drift_ppm):
+            return ClockLine(env.intercept_ns, env.slope_ns, line.jitter_ns, line.samples)
+    slope = nominal_slope_ns
+    if previous is not None and _plausible(previous.slope_ns, nominal_slope_ns, max_drift_ppm):
+        slope = previous.slope_ns
+    if x.size == 0:
+        return ClockLine(line.intercept_ns, slope, line.jitter_ns, 0)
+    intercept = float(np.median(y - slope * x.astype(np.float64)))
+    return ClockLine(intercept, slope, line.jitter_ns, line.samples)
+
+
+def _plausible(slope_ns: float, nominal_ns: float, max_drift_ppm: float) -> bool:
+    return math.isfinite(slope_ns) and abs(slope_ns / nominal_ns - 1.0) * 1e6 <= max_drift_ppm
 
 
 def _lstsq_line(x: F64, y: F64) -> tuple[float, float]:

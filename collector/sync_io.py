@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from collector.errors import RecordingError, SyncError
 from collector.mcap_io import READ_ERRORS, write_atomically
 from collector.sync import FrameTable, StateTable, SyncConfig
+from collector.sync_exposure import linear_mean
 from collector.sync_image import column_profile, profile_shift_px
 from collector.sync_match import SyncMatch
 from schemas import topics
@@ -38,20 +39,26 @@ F64 = NDArray[np.float64]
 
 
 class ImageMotion:
-    """Horizontal shift of each decoded frame against the previous decodable one (px)."""
+    """Per decoded frame: horizontal shift against the previous decodable one (px) and the
+    mean linear intensity (the auto exposure's input; NaN when the JPEG does not decode)."""
 
     def __init__(self) -> None:
         self._previous: F64 | None = None
+        self.mean_linear = math.nan  # of the frame last given to ``shift_px``
 
     def shift_px(self, jpeg: bytes) -> float:
-        profile = _profile(jpeg)
+        gray = _decode(jpeg)
+        self.mean_linear = math.nan if gray is None else linear_mean(gray)
+        profile = None if gray is None else column_profile(gray)
+        if profile is not None and not profile.size:
+            profile = None
         previous, self._previous = self._previous, profile
         if profile is None or previous is None:
             return math.nan
         return profile_shift_px(previous, profile)
 
 
-def _profile(jpeg: bytes) -> F64 | None:
+def _decode(jpeg: bytes) -> NDArray[np.uint8] | None:
     if not jpeg:
         return None
     try:
@@ -60,8 +67,7 @@ def _profile(jpeg: bytes) -> F64 | None:
         return None
     if gray is None:
         return None
-    profile: F64 = column_profile(np.asarray(gray, dtype=np.uint8))
-    return profile if profile.size else None
+    return np.asarray(gray, dtype=np.uint8)
 
 
 @dataclass(frozen=True, slots=True)
@@ -143,7 +149,10 @@ def _read(
         raise SyncError(f"no {topics.CAMERA_FRAME!r} messages: nothing to match")
     frames.sort(key=lambda f: int(f["seq"]))
     motion = ImageMotion()
-    shifts = [motion.shift_px(images.get(int(f["host_receive_ns"]), b"")) for f in frames]
+    shifts, means = [], []
+    for f in frames:
+        shifts.append(motion.shift_px(images.get(int(f["host_receive_ns"]), b"")))
+        means.append(motion.mean_linear)
     table = FrameTable(
         seq=np.asarray([f["seq"] for f in frames], dtype=np.int64),
         tick=np.asarray([f["tick"] for f in frames], dtype=np.int64),
@@ -154,6 +163,7 @@ def _read(
             [f.get("host_first_byte_ns", -1) for f in frames], dtype=np.int64
         ).reshape(-1),
         size_bytes=np.asarray([f.get("size_bytes", 0) for f in frames], dtype=np.int64).reshape(-1),
+        mean_linear=np.asarray(means, dtype=np.float64),
     )
     states = tuple(_state_table(spec, rows[spec.name]) for spec in blocks)
     return Recording(table, states, metadata)

@@ -51,6 +51,7 @@ class RecorderMatcher:
             ok,
             first_byte_ns=getattr(frame, "host_first_byte_ns", -1),
             size_bytes=len(jpeg) if isinstance(jpeg, bytes) else 0,
+            mean_linear=self._motion.mean_linear if isinstance(jpeg, bytes) else math.nan,
         )
         return self._maybe_poll(frame.host_receive_ns)
 

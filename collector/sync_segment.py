@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from collector.sync_clock import (
     ClockLine,
-    fit_clock_line,
+    fit_plausible_line,
     placement_stats,
     refine_schedule,
     truncated_normal_mean,
@@ -41,7 +41,18 @@ class SegmentInput:
     previous_line: ClockLine | None
     time_scale: float  # device ns per host ns
     nominal_tick_ns: int
-    consistency_ticks: int
+    consistency_ticks: int  # a frame's host time this far before or after its tick: inconsistent
+    max_late_ticks: int = 100  # ...unless it is late by at most this (a stalled host)
+    max_drift_ppm: float = 10_000.0  # a fitted tick rate further from nominal is not believed
+
+
+def _place(lo: F64, hi: F64, mu: F64, sigma: float) -> F64:
+    """Truncated-normal placement, except for arrivals more than two ticks (and 4 sigma) late:
+    a delay that long (a stalled host) says nothing about where in its tick the message was, so
+    the middle. (A little late still points at the end of the tick: delays are mostly short.)"""
+    t = truncated_normal_mean(lo, hi, mu, sigma)
+    stalled = mu - hi > 4 * sigma + 2 * (hi - lo)
+    return np.where(stalled, (lo + hi) / 2, t)
 
 
 @dataclass(frozen=True, slots=True)
@@ -64,7 +75,13 @@ def window_line(inp: SegmentInput) -> ClockLine:
     nominal = inp.nominal_tick_ns / inp.time_scale
     if inp.tick.size < 8 and inp.previous_line is not None:
         return inp.previous_line
-    return fit_clock_line(inp.tick, inp.host_ns, nominal_slope_ns=nominal)
+    return fit_plausible_line(
+        inp.tick,
+        inp.host_ns,
+        nominal_slope_ns=nominal,
+        max_drift_ppm=inp.max_drift_ppm,
+        previous=inp.previous_line,
+    )
 
 
 def place_segment(inp: SegmentInput) -> SegmentResult:
@@ -82,7 +99,7 @@ def place_segment(inp: SegmentInput) -> SegmentResult:
     hi = device(tick + 1.0)
     mu = k * (inp.host_ns.astype(np.float64) - anchor) + period / 2
     stats = placement_stats(mu - lo, period)
-    coarse = truncated_normal_mean(lo, hi, mu - stats.offset_ns, stats.jitter_ns)
+    coarse = _place(lo, hi, mu - stats.offset_ns, stats.jitter_ns)
     placed = coarse.copy()
     snapped = np.zeros(tick.size, dtype=np.bool_)
     for b, block_period in enumerate(inp.block_period_ns):
@@ -102,10 +119,12 @@ def place_segment(inp: SegmentInput) -> SegmentResult:
     f_hi = device(f_tick + 1.0)
     f_mu = k * (inp.frame_host_ns.astype(np.float64) - anchor) + period / 2
     f_u = f_mu - f_lo
-    consistent = np.abs(f_u - period / 2) <= inp.consistency_ticks * max(period, 1.0)
-    f_stats = placement_stats(f_u[consistent], period)
+    late = f_u - period / 2
+    near = np.abs(late) <= inp.consistency_ticks * max(period, 1.0)
+    consistent = near | ((late > 0) & (late <= inp.max_late_ticks * max(period, 1.0)))
+    f_stats = placement_stats(f_u[near], period)
     offset = f_stats.offset_ns if math.isfinite(f_stats.jitter_ns) else 0.0
-    latch = truncated_normal_mean(f_lo, f_hi, f_mu - offset, f_stats.jitter_ns)
+    latch = _place(f_lo, f_hi, f_mu - offset, f_stats.jitter_ns)
     f_core = (inp.frame_tick >= inp.core_lo_tick) & (inp.frame_tick < inp.core_hi_tick)
     return SegmentResult(
         line=line,

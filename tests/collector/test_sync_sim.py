@@ -38,6 +38,8 @@ class SimConfig:
     frame_drop: float = 0.0
     reboot_at_s: float | None = None
     start_tick: int = 0
+    stall_every_s: float | None = None  # the host stops reading its sockets this often...
+    stall_ns: float = 600_000_000.0  # ...for this long (host ns), then takes the backlog at once
 
 
 @dataclass(frozen=True, slots=True)
@@ -73,7 +75,15 @@ def simulate(cfg: SimConfig, rng: np.random.Generator) -> SimRecording:
         return tick.astype(np.int64)
 
     def to_host(t: F64, delay: F64) -> I64:
-        return (HOST_OFFSET_NS + np.rint(t / cfg.time_scale + delay)).astype(np.int64)
+        host = np.rint(t / cfg.time_scale + delay)
+        if cfg.stall_every_s is not None:
+            # A stalled host (GIL, a loaded box) reads its backlog in one burst at the stall's
+            # end, 20 µs apart: arrivals are only ever delayed, by up to the stall.
+            every = cfg.stall_every_s * 1e9
+            start = np.floor(host / every) * every + every / 2
+            inside = (host >= start) & (host < start + cfg.stall_ns)
+            host = np.where(inside, start + cfg.stall_ns + (host - start) * 0.001, host)
+        return (HOST_OFFSET_NS + host).astype(np.int64)
 
     states = []
     truths = []
@@ -137,3 +147,23 @@ def test_simulator_ticks_follow_the_clock() -> None:
     true_ns = rec.sample_true_ns[0]
     period = np.polyfit(rec.states[0].tick_raw.astype(np.float64), true_ns, 1)[0]
     assert abs(period / TICK_PERIOD_NS - 1 - (80e-6 + 40_000 / TICK_PERIOD_NS)) < 2e-3
+
+
+def test_a_stalled_host_reading_bursts_keeps_one_epoch_and_the_tick_rate() -> None:
+    # Every 3 s the host stops reading for 0.6 s, then takes the backlog at once (a loaded box):
+    # arrivals late by up to 0.6 s in bursts. Once this gave 11 epochs, a bogus rate, and
+    # frames unmatched; the lower-envelope epochs and the rate guard keep the clock.
+    from collector.sync import SyncConfig, synchronise
+
+    cfg = SimConfig(duration_s=30, stall_every_s=3.0, stall_ns=600_000_000)
+    rec = simulate(cfg, np.random.default_rng(3))
+    result = synchronise(rec.frames, rec.states, SyncConfig())
+    summary = result.summary
+    true_ppm = (TICK_PERIOD_NS * (1 + cfg.drift_ppm * 1e-6) + cfg.jitter_mean_ns) / TICK_PERIOD_NS
+    assert abs(summary.drift_ppm - (true_ppm - 1) * 1e6) < 500
+    assert summary.state_epochs == 1
+    assert summary.camera_epochs == 1
+    assert summary.matched >= 0.95 * rec.frames.seq.size
+    got = np.asarray([m.t_exposure_ns for m in result.matches if m.matched], dtype=np.float64)
+    true = rec.frame_exposure_ns[[m.frame_seq for m in result.matches if m.matched]]
+    assert float(np.median(np.abs(got - true))) < 15 * 1e6  # degraded, but on the right tick

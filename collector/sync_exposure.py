@@ -1,0 +1,102 @@
+"""Pure. Each frame's exposure time, reconstructed from image brightness (the camera's AE loop).
+
+Half of the exposure is part of the image-tick latency (the tick is latched after readout and
+encoding; the label belongs to mid-exposure), and the exposure is not on the wire: the GAP8
+protocol is fixed by its firmware. But the auto exposure is a known loop: after each frame it
+multiplies the next exposure by ``(target / mean)^rate``, ``mean`` being the frame's mean linear
+intensity, which the host sees in the decoded image (the sensor's response is ``v = 255·x^(1/γ)``).
+So the *log* exposure of frame n is known up to one constant: the running sum of
+``rate · log(target / mean_k)`` over the frames before it. The constant is anchored by assuming
+the median exposure of the calibration window is the typical indoor exposure (8 ms); a slow leak
+(``leak_frames``) keeps JPEG-induced errors in the means from accumulating over a long flight.
+
+Worked numbers (office-turns, 60 s): in a dark stretch the AE holds the exposure at its 30 ms
+maximum for ~3 s; a fixed 8 ms assumption is then 11 ms short on the latency; the reconstruction
+follows the climb and the descent to within a few ms. Dropped frames still ran the AE: each
+missing frame repeats the last measured step.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+F64 = NDArray[np.float64]
+
+HIMAX_GAMMA = 1.8  # HM01B0 response v = 255·x^(1/1.8) (the AI-deck's default sensor setup)
+
+
+@dataclass(frozen=True, slots=True)
+class AeModel:
+    """The camera's auto-exposure loop (GAP8 firmware defaults) and the exposure bounds."""
+
+    target: float = 0.40  # mean linear intensity the AE aims for
+    rate: float = 0.35  # fraction of the log error corrected per frame
+    leak_frames: float = 300.0  # the reconstruction forgets errors over ~30 s at 10 frame/s
+    max_fill_frames: int = 10  # missing frames beyond this (a stall) are not bridged
+    typical_ns: int = 8_000_000  # median exposure assumed over the calibration window
+    min_ns: int = 500_000
+    max_ns: int = 30_000_000
+
+
+def linear_mean(gray: NDArray[np.uint8], gamma: float = HIMAX_GAMMA) -> float:
+    """Mean linear intensity in [0, 1] of an 8-bit image (NaN for an empty one).
+
+    >>> round(linear_mean(np.full((2, 2), 255, dtype=np.uint8)), 3)
+    1.0
+    """
+    img = np.asarray(gray, dtype=np.uint8)
+    if img.size == 0:
+        return math.nan
+    lut = (np.arange(256, dtype=np.float64) / 255.0) ** gamma
+    counts = np.bincount(img.reshape(-1), minlength=256)
+    return float(counts @ lut) / img.size
+
+
+class ExposureTracker:
+    """Causal log-exposure (relative, natural log) of each frame from its predecessors' means.
+
+    ``push(seq, mean)`` in frame order returns the frame's relative log exposure ``h``; the
+    exposure is ``typical · exp(h − median h of the calibration window)``, clipped to the bounds.
+    """
+
+    __slots__ = ("_h", "_last_seq", "_last_step", "_model")
+
+    def __init__(self, model: AeModel) -> None:
+        self._model = model
+        self._h = 0.0  # log exposure of the next frame (relative)
+        self._last_seq: int | None = None
+        self._last_step = 0.0
+
+    def push(self, seq: int, mean_linear: float) -> float:
+        m = self._model
+        keep = 1.0 - 1.0 / m.leak_frames
+        if self._last_seq is not None:
+            missing = seq - self._last_seq - 1
+            if 0 < missing <= m.max_fill_frames:  # (a restart or a stall: nothing to bridge)
+                for _ in range(missing):  # the AE ran on the frames we did not get
+                    self._h = keep * self._h + self._last_step
+        h = self._h
+        self._last_seq = seq
+        if math.isfinite(mean_linear) and mean_linear > 0:
+            self._last_step = m.rate * (math.log(m.target) - math.log(max(mean_linear, 1e-3)))
+        self._h = keep * self._h + self._last_step
+        return h
+
+
+def anchor_offset(h: F64, model: AeModel) -> float:
+    """The constant that puts the window's median exposure at ``model.typical_ns`` (log ns)."""
+    v = np.asarray(h, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    base = math.log(model.typical_ns)
+    return base - float(np.median(v)) if v.size else base
+
+
+def exposure_ns(h: float, offset: float, model: AeModel) -> float:
+    """Exposure duration of a frame with relative log exposure ``h`` (device ns)."""
+    if not math.isfinite(h):
+        return float(model.typical_ns)
+    return min(max(math.exp(h + offset), float(model.min_ns)), float(model.max_ns))

@@ -1,0 +1,94 @@
+"""collector.sync_exposure and the guards of collector.sync_clock against bursty arrivals."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from collector.sync_clock import EpochRule, assign_epochs, fit_plausible_line
+from collector.sync_exposure import (
+    AeModel,
+    ExposureTracker,
+    anchor_offset,
+    exposure_ns,
+    linear_mean,
+)
+
+MS = 1_000_000
+TICK = 15 * MS
+HOST0 = 1_700_000_000_000_000_000
+
+
+def _ae_loop(radiance: np.ndarray, model: AeModel) -> tuple[np.ndarray, np.ndarray]:
+    """The camera's AE as the GAP8 runs it: (exposure per frame, mean linear per frame)."""
+    log_gain = 0.0
+    exposures, means = [], []
+    for r in radiance.tolist():
+        exposure = min(max(math.exp(log_gain) * 8 * MS, model.min_ns), model.max_ns)
+        mean = min(r * exposure / (8 * MS), 1.0)
+        exposures.append(exposure)
+        means.append(mean)
+        log_gain += model.rate * (math.log(model.target) - math.log(max(mean, 1e-3)))
+        log_gain = min(max(log_gain, math.log(1 / 16)), math.log(7.5))
+    return np.asarray(exposures), np.asarray(means)
+
+
+def test_the_tracker_follows_the_ae_into_a_dark_stretch() -> None:
+    model = AeModel()
+    # 20 s in normal light (8 ms), 3 s at a third of the light (exposure climbs to 24 ms), back
+    radiance = np.concatenate([np.full(200, 0.40), np.full(30, 0.40 / 3), np.full(200, 0.40)])
+    true, means = _ae_loop(radiance, model)
+    tracker = ExposureTracker(model)
+    h = np.asarray([tracker.push(seq, m) for seq, m in enumerate(means.tolist())])
+    offset = anchor_offset(h, model)
+    got = np.asarray([exposure_ns(x, offset, model) for x in h.tolist()])
+    assert np.abs(got - true).max() < 3 * MS  # the leak (forgetting JPEG errors) costs a little
+    assert got[225] > 20 * MS  # a fixed 8 ms would be 8 ms short on the half exposure here
+
+
+def test_missing_frames_repeat_the_last_step_and_unknown_means_change_nothing() -> None:
+    model = AeModel(leak_frames=math.inf)
+    tracker = ExposureTracker(model)
+    tracker.push(0, model.target / math.e)  # step +rate
+    assert tracker.push(3, math.nan) == pytest.approx(3 * model.rate)  # seq 1, 2 bridged
+    assert tracker.push(4, math.nan) == pytest.approx(4 * model.rate)
+    assert exposure_ns(math.nan, 0.0, model) == model.typical_ns
+    assert exposure_ns(100.0, 0.0, model) == model.max_ns
+
+
+def test_linear_mean_inverts_the_sensor_response() -> None:
+    gray = np.full((4, 4), round(255 * 0.25 ** (1 / 1.8)), dtype=np.uint8)
+    assert linear_mean(gray) == pytest.approx(0.25, rel=0.02)
+    assert math.isnan(linear_mean(np.zeros((0, 0), dtype=np.uint8)))
+
+
+def test_a_burst_of_late_arrivals_cannot_give_an_implausible_tick_rate() -> None:
+    # 128 ticks; after tick 20 the host stalled and read everything up to tick 127 at once
+    tick = np.arange(128, dtype=np.int64)
+    host = tick * TICK
+    host[20:] = 127 * TICK + 20 * (tick[20:] - 20)  # 20 ns apart: a slope of ~0
+    line = fit_plausible_line(tick, host, nominal_slope_ns=TICK, max_drift_ppm=10_000)
+    assert abs(line.slope_ns / TICK - 1) < 0.01
+
+
+def test_the_lower_envelope_gives_the_rate_under_one_sided_delays() -> None:
+    rng = np.random.default_rng(0)
+    tick = np.arange(256, dtype=np.int64)
+    slope = TICK * (1 + 2_700e-6)
+    delay = rng.exponential(40 * MS, tick.size) * (rng.random(tick.size) < 0.6)
+    host = np.rint(tick * slope + delay).astype(np.int64)
+    line = fit_plausible_line(tick, host, nominal_slope_ns=TICK, max_drift_ppm=10_000)
+    assert abs(line.slope_ns / slope - 1) * 1e6 < 2_000
+
+
+def test_a_stall_is_late_arrivals_not_new_epochs() -> None:
+    # 100 ticks at 15 ms; arrivals of ticks 40..79 held back for 0.6 s, read in one burst
+    tick = np.arange(1, 101, dtype=np.int64)
+    host = HOST0 + tick * TICK
+    stalled = (tick >= 40) & (tick < 80)
+    host[stalled] = HOST0 + 80 * TICK + (tick[stalled] - 40) * 20_000
+    got = assign_epochs(tick, host, EpochRule())
+    assert got.epoch.tolist() == [0] * tick.size
+    assert got.accepted.all()
