@@ -54,13 +54,20 @@ def _blank_image() -> NDArray[np.uint8]:
     return np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH, 3), dtype=np.uint8)
 
 
-def _show_jpeg(handle: Any, jpeg: bytes, *, frustum: bool = False) -> None:
-    """Send recorded JPEG bytes as they are (viser's public setter would re-encode an array)."""
-    handle._format = "jpeg"
-    if frustum:
-        handle._image_data = jpeg
-    else:
-        handle._data = jpeg
+def _show_jpeg(handle: Any, jpeg: bytes, *, frustum: bool = False) -> bool:
+    """Show recorded JPEG bytes; True when sent as they are.
+
+    viser's public setter takes an array and re-encodes it, so the bytes go into the handle's
+    fields directly (viser 1.1: ``_format`` and ``_data``, or ``_image_data`` on a frustum).
+    A viser without those fields gets the decoded array through the public setter instead.
+    """
+    field = "_image_data" if frustum else "_data"
+    if hasattr(handle, "_format") and hasattr(handle, field):
+        handle._format = "jpeg"
+        setattr(handle, field, jpeg)
+        return True
+    handle.image = decode_gray(jpeg)
+    return False
 
 
 def decode_gray(jpeg: bytes) -> NDArray[np.uint8]:
