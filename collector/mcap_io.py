@@ -3,16 +3,25 @@
 A chunk is closed (compressed, indexed, written and flushed to the OS) when it holds
 ``chunk_size_bytes`` or when ``flush_interval_ns`` has passed since the last one, whichever comes
 first, so a ``kill -9`` loses at most the chunk in progress: at most ``flush_interval_ns`` of
-data (0.5 s by default, well inside DESIGN §4's 2 s). ``dronet-collect recover`` salvages every
-complete chunk of such a file. ``finish`` writes the summary (all indexes, statistics, CRCs),
-flushes, fsyncs and renames ``<name>.mcap.part`` to ``<name>.mcap``.
+data (0.5 s by default, well inside DESIGN §4's 2 s).
+
+The camera images go into chunks of their own (``OWN_CHUNK_TOPICS``): they are held back until
+the next flush and then written as one run right after the other channels' chunk is closed, so
+every flush writes one chunk of small messages and one of images. A reader that wants the state
+log, the frame table or ``/sync/match`` skips the image chunks through the chunk index without
+decompressing them, and the image reader skips the others. Chunks of the two kinds overlap in
+time, which MCAP allows (the indexed readers, Foxglove's included, merge them by log time).
+
+``dronet-collect recover`` salvages every complete chunk of such a file. ``finish`` writes the
+summary (all indexes, statistics, CRCs), flushes, fsyncs and renames ``<name>.mcap.part`` to
+``<name>.mcap``.
 """
 
 from __future__ import annotations
 
 import os
 import struct
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from pathlib import Path
 from typing import IO, Any
 
@@ -24,10 +33,12 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from collector import __version__
 from collector.errors import RecordingError
+from schemas import topics as topic_names
 
 PART_SUFFIX = ".part"
 DEFAULT_CHUNK_BYTES = 512 * 1024
 DEFAULT_FLUSH_INTERVAL_NS = 500_000_000
+OWN_CHUNK_TOPICS = (topic_names.CAMERA_IMAGE,)  # written in chunks of their own (see above)
 LIBRARY = f"dronet-collect/{__version__}"
 # What the mcap readers raise on a damaged file (CRCValidationError is a ValueError).
 READ_ERRORS = (McapError, struct.error, ValueError, zstandard.ZstdError, EOFError, IndexError)
@@ -47,8 +58,15 @@ class McapSink:
         chunk_size_bytes: int = DEFAULT_CHUNK_BYTES,
         flush_interval_ns: int = DEFAULT_FLUSH_INTERVAL_NS,
         profile: str = "",
+        own_chunk_topics: Collection[str] = OWN_CHUNK_TOPICS,
     ) -> None:
         self._stream = stream
+        self._chunk_size_bytes = chunk_size_bytes
+        self._own_chunk_topics = frozenset(own_chunk_topics)
+        self._own_chunk_ids: set[int] = set()
+        # held-back messages of the own-chunk topics: (channel_id, log_time, data, publish, seq)
+        self._held: list[tuple[int, int, bytes, int, int]] = []
+        self._held_bytes = 0
         self._clock_ns = clock_ns
         self._flush_interval_ns = flush_interval_ns
         self._writer = Writer(
@@ -90,6 +108,8 @@ class McapSink:
         )
         self._channels[topic] = channel_id
         self._sequence[channel_id] = 0
+        if topic in self._own_chunk_topics:
+            self._own_chunk_ids.add(channel_id)
         return channel_id
 
     def channel_id(self, topic: str) -> int:
@@ -115,15 +135,22 @@ class McapSink:
         if sequence is None:
             sequence = self._sequence[channel_id]
             self._sequence[channel_id] = sequence + 1
-        self._writer.add_message(
-            channel_id=channel_id,
-            log_time=log_time_ns,
-            data=data,
-            publish_time=publish_time_ns,
-            sequence=sequence,
-        )
         self.message_count += 1
         self._unflushed += 1
+        if channel_id in self._own_chunk_ids:
+            self._held.append((channel_id, log_time_ns, data, publish_time_ns, sequence))
+            self._held_bytes += len(data)
+            if self._held_bytes >= self._chunk_size_bytes:
+                self.flush()
+                return
+        else:
+            self._writer.add_message(
+                channel_id=channel_id,
+                log_time=log_time_ns,
+                data=data,
+                publish_time=publish_time_ns,
+                sequence=sequence,
+            )
         self.maybe_flush()
 
     def add_metadata(self, name: str, record: Mapping[str, str]) -> None:
@@ -137,11 +164,26 @@ class McapSink:
             self.flush()
 
     def flush(self) -> None:
-        self._writer.flush()  # type: ignore[no-untyped-call] # closes the chunk and flushes the Python buffer to the OS
+        """Close the chunk in progress, then write the held-back images as chunk(s) of their
+        own, and flush the Python buffer to the OS."""
+        self._writer.flush()  # type: ignore[no-untyped-call] # closes the chunk in progress
+        if self._held:
+            for channel_id, log_time, data, publish_time, sequence in self._held:
+                self._writer.add_message(
+                    channel_id=channel_id,
+                    log_time=log_time,
+                    data=data,
+                    publish_time=publish_time,
+                    sequence=sequence,
+                )
+            self._held.clear()
+            self._held_bytes = 0
+            self._writer.flush()  # type: ignore[no-untyped-call]
         self._unflushed = 0
         self._last_flush_ns = self._clock_ns()
 
     def finish(self) -> None:
+        self.flush()
         self._writer.finish()  # type: ignore[no-untyped-call]
         self._stream.flush()
 

@@ -10,8 +10,9 @@ the crop size, which that crop leaves unchanged.
 
 from __future__ import annotations
 
+import functools
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass, fields
 
 import cv2
 import numpy as np
@@ -32,7 +33,11 @@ class AugmentParams:
 
     def to_json(self) -> str:
         """Canonical JSON (sorted keys), the ``augmentation`` column."""
-        return json.dumps(asdict(self), sort_keys=True, separators=(",", ":"))
+        values = {name: getattr(self, name) for name in _PARAM_FIELDS}  # asdict deep-copies
+        return json.dumps(values, sort_keys=True, separators=(",", ":"))
+
+
+_PARAM_FIELDS = tuple(f.name for f in fields(AugmentParams))
 
 
 def draw_params(
@@ -74,11 +79,18 @@ def augment_image(image: NDArray[np.uint8], params: AugmentParams) -> NDArray[np
 
 
 def _vignette(size: int, strength: float) -> NDArray[np.float32]:
+    gain: NDArray[np.float32] = (1.0 - strength * _radius2(size)).astype(np.float32)
+    return gain
+
+
+@functools.lru_cache(maxsize=4)
+def _radius2(size: int) -> NDArray[np.float32]:
+    """(r / r_corner)^2 over a size x size square (cached: the crop size rarely changes)."""
     c = (size - 1) / 2.0
     y, x = np.mgrid[0:size, 0:size].astype(np.float32)
-    r2 = ((x - c) ** 2 + (y - c) ** 2) / np.float32(2 * c * c if c else 1.0)
-    gain: NDArray[np.float32] = (1.0 - strength * r2).astype(np.float32)
-    return gain
+    r2: NDArray[np.float32] = ((x - c) ** 2 + (y - c) ** 2) / np.float32(2 * c * c if c else 1.0)
+    r2.setflags(write=False)
+    return r2
 
 
 def centre_crop(image: NDArray[np.uint8], size: int = 200) -> NDArray[np.uint8]:

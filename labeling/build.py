@@ -66,7 +66,6 @@ class LabelledAcquisition:
     emulated: bool
     frames: pd.DataFrame  # labeling.load.FRAME_COLUMNS + labels
     report: LabelReport
-    states: pd.DataFrame  # labeling.load.load_state_log's table
 
 
 @dataclass(frozen=True, slots=True)
@@ -99,11 +98,21 @@ def sha256_file(path: Path) -> str:
     return digest.hexdigest()
 
 
-def label_acquisition(path: Path, config: BuildConfig) -> LabelledAcquisition:
-    """Phase 1: frame table and labels of one recording."""
+def label_acquisition(path: Path, config: BuildConfig, root: Path) -> LabelledAcquisition:
+    """Phase 1: frame table and labels of one recording; its state log is written to
+    ``root/states/`` here (it never travels between processes)."""
     acq = load_acquisition(path, with_states=True)
     frames, report = label_frames(acq.frames, config.collision, config.yaw, acq.overrides)
     frames.insert(0, "acquisition_id", acq.acquisition_id)
+    states = acq.states if acq.states is not None else pd.DataFrame()
+    try:
+        (root / STATES_DIR).mkdir(parents=True, exist_ok=True)
+        states.to_feather(root / STATES_DIR / f"{acq.acquisition_id}{STATES_SUFFIX}")
+    except OSError as err:
+        raise DatasetError(
+            f"cannot write the state log of {acq.acquisition_id!r} into the dataset: {err}; "
+            "check the output directory's disk space and permissions"
+        ) from err
     return LabelledAcquisition(
         acquisition_id=acq.acquisition_id,
         path=path,
@@ -113,7 +122,6 @@ def label_acquisition(path: Path, config: BuildConfig) -> LabelledAcquisition:
         emulated=acq.emulated,
         frames=frames,
         report=report,
-        states=acq.states if acq.states is not None else pd.DataFrame(),
     )
 
 
@@ -253,9 +261,6 @@ def write_acquisition(
                 }
                 parts.add(split, row)
                 labels.append((split, row["yaw_rate"], int(frame["collision"]), True))
-        states = labelled.states
-        (root / STATES_DIR).mkdir(parents=True, exist_ok=True)
-        states.to_feather(root / STATES_DIR / f"{labelled.acquisition_id}{STATES_SUFFIX}")
     finally:
         parts.close()
     rows = pd.DataFrame(labels, columns=["split", "yaw_rate", "collision", "augmented"])
@@ -350,7 +355,7 @@ def build_dataset(
     ):
         labelled = _map(
             label_acquisition,
-            [(p, config) for p in paths],
+            [(p, config, tmp) for p in paths],
             pool=pool,
             progress=progress,
             description="label",

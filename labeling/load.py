@@ -30,6 +30,7 @@ from mcap.reader import McapReader, make_reader
 from mcap.summary import Summary
 
 from labeling.errors import DatasetError
+from labeling.load_chunks import iter_channel_messages
 from schemas import topics
 from schemas.acquisition import Characteristics
 from schemas.errors import ConfigError
@@ -193,31 +194,25 @@ def _block_topics(summary: Summary) -> list[str]:
 
 def load_acquisition(path: Path, *, with_states: bool = False) -> Acquisition:
     """Read one recording's metadata and frame table (``/camera/frame`` ⋈ ``/sync/match``);
-    with ``with_states`` also its log blocks (:func:`load_state_log`) in the same pass."""
-    blocks: dict[str, list[dict[str, Any]]] = {}
+    with ``with_states`` also its log blocks (:func:`load_state_log`) in the same pass.
+
+    Only the chunks holding those channels are read (never the image chunks the recorder
+    writes apart, see :mod:`labeling.load_chunks`)."""
     with path.open("rb") as stream:
         reader, summary = _open_reader(stream, path)
         check_channels(summary, path)
         metadata = _metadata(reader, path)
-        camera: dict[int, dict[str, Any]] = {}
-        matches: dict[int, dict[str, Any]] = {}
-        try:
-            wanted = [topics.CAMERA_FRAME, topics.SYNC_MATCH]
-            if with_states:
-                wanted += _block_topics(summary)
-            for _, channel, message in reader.iter_messages(topics=wanted, log_time_order=False):
-                doc = json.loads(message.data)
-                if channel.topic == topics.CAMERA_FRAME:
-                    camera[int(doc["seq"])] = doc
-                elif channel.topic == topics.SYNC_MATCH:
-                    matches[int(doc["frame_seq"])] = doc
-                else:
-                    blocks.setdefault(channel.topic, []).append(_state_row(doc))
-        except (McapError, struct.error, ValueError, EOFError, KeyError, TypeError) as err:
-            raise DatasetError(
-                f"recording {str(path)!r} is damaged ({type(err).__name__}: {err}); salvage it "
-                f"with `dronet-collect recover {path}`"
-            ) from err
+        wanted = [topics.CAMERA_FRAME, topics.SYNC_MATCH]
+        if with_states:
+            wanted += _block_topics(summary)
+        docs = _read_json_topics(stream, summary, wanted, path)
+    try:
+        camera = {int(doc["seq"]): doc for doc in docs.get(topics.CAMERA_FRAME, [])}
+        matches = {int(doc["frame_seq"]): doc for doc in docs.get(topics.SYNC_MATCH, [])}
+        frames = _frame_table(camera, matches)
+        states = _state_table(docs, _block_topics(summary)) if with_states else None
+    except (KeyError, TypeError, ValueError) as err:
+        raise _damaged(path, err) from err
     try:
         characteristics = Characteristics.from_metadata(metadata.get(topics.META_ACQUISITION, {}))
     except ConfigError as err:
@@ -227,10 +222,42 @@ def load_acquisition(path: Path, *, with_states: bool = False) -> Acquisition:
         path=path,
         characteristics=characteristics,
         metadata=metadata,
-        frames=_frame_table(camera, matches),
+        frames=frames,
         overrides=load_overrides(path),
-        states=_state_table(blocks) if with_states else None,
+        states=states,
     )
+
+
+def _damaged(path: Path, err: BaseException) -> DatasetError:
+    return DatasetError(
+        f"recording {str(path)!r} is damaged ({type(err).__name__}: {err}); salvage it "
+        f"with `dronet-collect recover {path}`"
+    )
+
+
+def _channel_ids(summary: Summary, wanted: list[str]) -> dict[int, str]:
+    return {c.id: c.topic for c in summary.channels.values() if c.topic in wanted}
+
+
+def _read_json_topics(
+    stream: IO[bytes], summary: Summary, wanted: list[str], path: Path
+) -> dict[str, list[dict[str, Any]]]:
+    """The JSON messages of ``wanted`` topics, decoded, per topic in file order."""
+    ids = _channel_ids(summary, wanted)
+    raw: dict[int, list[bytes]] = {channel_id: [] for channel_id in ids}
+    try:
+        for channel_id, _seq, _t, data in iter_channel_messages(stream, summary.chunk_indexes, ids):
+            raw[channel_id].append(data)
+        # one json.loads per topic: the messages joined into one JSON array
+        decoded: dict[str, list[dict[str, Any]]] = {}
+        for channel_id, datas in raw.items():
+            docs = json.loads(b"[" + b",".join(datas) + b"]")
+            if len(docs) != len(datas) or not all(isinstance(doc, dict) for doc in docs):
+                raise ValueError(f"{ids[channel_id]} holds a message that is not a JSON object")
+            decoded[ids[channel_id]] = docs
+        return decoded
+    except (McapError, struct.error, ValueError, EOFError, OSError) as err:
+        raise _damaged(path, err) from err
 
 
 def _frame_table(
@@ -304,17 +331,16 @@ def iter_jpegs(path: Path, host_receive_ns: Mapping[int, int]) -> Iterator[tuple
     ``host_receive_ns`` maps frame_seq -> log_time (the frame table's column). An image is
     paired with its frame by the MCAP message ``sequence``, which the recorder sets to the frame
     seq (log_times can repeat: two frames may arrive in one ``recv``); an image not asked for is
-    skipped without decoding its protobuf.
+    skipped without decoding its protobuf. Only chunks holding images are read.
     """
     with path.open("rb") as stream:
-        reader, _ = _open_reader(stream, path)
+        _, summary = _open_reader(stream, path)
+        ids = _channel_ids(summary, [topics.CAMERA_IMAGE])
         try:
-            for _, _, message in reader.iter_messages(
-                topics=[topics.CAMERA_IMAGE], log_time_order=False
-            ):
-                if message.sequence in host_receive_ns:
-                    yield message.sequence, _jpeg(message.data, path)
-        except (McapError, struct.error, ValueError, EOFError) as err:
+            for _, sequence, _, data in iter_channel_messages(stream, summary.chunk_indexes, ids):
+                if sequence in host_receive_ns:
+                    yield sequence, _jpeg(data, path)
+        except (McapError, struct.error, ValueError, EOFError, OSError) as err:
             raise DatasetError(
                 f"recording {str(path)!r} is damaged ({err}); salvage it with "
                 f"`dronet-collect recover {path}`"
@@ -375,39 +401,41 @@ def load_state_log(path: Path) -> pd.DataFrame:
     Columns: ``tick``, ``epoch``, ``host_receive_ns`` and the variables by full name
     (``range.front``, ``ctrltarget.yaw``, ``stateEstimate.x``...). Empty when there is no block.
     """
-    blocks: dict[str, list[dict[str, Any]]] = {}
     with path.open("rb") as stream:
-        reader, summary = _open_reader(stream, path)
-        try:
-            for _, channel, message in reader.iter_messages(
-                topics=_block_topics(summary), log_time_order=False
-            ):
-                blocks.setdefault(channel.topic, []).append(_state_row(json.loads(message.data)))
-        except (McapError, struct.error, ValueError, EOFError, KeyError, TypeError) as err:
-            raise DatasetError(
-                f"recording {str(path)!r} is damaged ({type(err).__name__}: {err}); salvage it "
-                f"with `dronet-collect recover {path}`"
-            ) from err
-    return _state_table(blocks)
+        _, summary = _open_reader(stream, path)
+        block_topics = _block_topics(summary)
+        docs = _read_json_topics(stream, summary, block_topics, path)
+    try:
+        return _state_table(docs, block_topics)
+    except (KeyError, TypeError, ValueError) as err:
+        raise _damaged(path, err) from err
 
 
-def _state_row(doc: dict[str, Any]) -> dict[str, Any]:
-    row = {k: int(doc[k]) for k in ("tick", "epoch", "host_receive_ns")}
-    for group, values in doc.items():
+_ROW_KEYS = ("tick", "epoch", "host_receive_ns")
+
+
+def _block_columns(docs: list[dict[str, Any]]) -> dict[str, list[Any]]:
+    """One block's messages as columns (every message of a block has the block's variables)."""
+    columns: dict[str, list[Any]] = {k: [int(doc[k]) for doc in docs] for k in _ROW_KEYS}
+    for group, values in docs[0].items():
         if isinstance(values, dict):
-            row |= {f"{group}.{name}": v for name, v in values.items()}
-    return row
+            for name in values:
+                columns[f"{group}.{name}"] = [doc[group][name] for doc in docs]
+    return columns
 
 
-def _state_table(blocks: dict[str, list[dict[str, Any]]]) -> pd.DataFrame:
+def _state_table(docs: Mapping[str, list[dict[str, Any]]], block_topics: list[str]) -> pd.DataFrame:
+    blocks = {t: docs[t] for t in block_topics if docs.get(t)}
     if not blocks:
-        return pd.DataFrame(columns=["tick", "epoch", "host_receive_ns"])
+        return pd.DataFrame(columns=list(_ROW_KEYS))
     base_topic = topics.log_block_topic("range")
     if base_topic not in blocks:
         base_topic = sorted(blocks)[0]
-    table = pd.DataFrame(blocks[base_topic]).sort_values("host_receive_ns", kind="stable")
+    table = pd.DataFrame(_block_columns(blocks[base_topic]))
+    table = table.sort_values("host_receive_ns", kind="stable")
     for topic in sorted(set(blocks) - {base_topic}):
-        other = pd.DataFrame(blocks[topic]).sort_values("host_receive_ns", kind="stable")
+        other = pd.DataFrame(_block_columns(blocks[topic]))
+        other = other.sort_values("host_receive_ns", kind="stable")
         other = other.drop(columns=["tick", "epoch"])
         table = pd.merge_asof(table, other, on="host_receive_ns", direction="nearest")
     return table.reset_index(drop=True)

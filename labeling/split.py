@@ -18,6 +18,7 @@ Split codes: 0 train, 1 valid, 2 test, -1 dropped (a guard-gap frame).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -49,13 +50,31 @@ def _cost(
     total: float,
     require_all: bool,
 ) -> float:
+    return float(
+        _costs(sizes[None], bins[None], targets, bin_share, fractions, total, require_all)[0]
+    )
+
+
+def _costs(
+    sizes: NDArray[np.float64],
+    bins: NDArray[np.float64],
+    targets: NDArray[np.float64],
+    bin_share: NDArray[np.float64],
+    fractions: NDArray[np.float64],
+    total: float,
+    require_all: bool,
+) -> NDArray[np.float64]:
+    """The cost of ``k`` candidate assignments at once: sizes (k, 3), bins (k, 3, n_bins)."""
     error = np.abs(sizes - targets) / total
-    size_term = float(np.sum(error**2) + 100.0 * np.sum(np.maximum(error - SOFT_TOLERANCE, 0) ** 2))
+    size_term = np.sum(error**2, axis=-1) + 100.0 * np.sum(
+        np.maximum(error - SOFT_TOLERANCE, 0) ** 2, axis=-1
+    )
     if require_all:  # an empty valid or test split is worse than skewed fractions
-        size_term += 1e3 * float(np.sum((sizes == 0) & (fractions > 0)))
-    shares = bins / np.maximum(sizes, 1.0)[:, None]
-    strat_term = float(np.sum(fractions[:, None] * (shares - bin_share[None, :]) ** 2))
-    return size_term + STRATIFY_WEIGHT * strat_term
+        size_term = size_term + 1e3 * np.sum((sizes == 0) & (fractions > 0), axis=-1)
+    shares = bins / np.maximum(sizes, 1.0)[..., None]
+    strat_term = np.sum(fractions[:, None] * (shares - bin_share) ** 2, axis=(-2, -1))
+    result: NDArray[np.float64] = size_term + STRATIFY_WEIGHT * strat_term
+    return result
 
 
 def assign_acquisitions(
@@ -82,6 +101,11 @@ def assign_acquisitions(
     def cost() -> float:
         return _cost(sizes, bins, targets, bin_share, f, total, require_all)
 
+    def costs(
+        trial_sizes: NDArray[np.float64], trial_bins: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        return _costs(trial_sizes, trial_bins, targets, bin_share, f, total, require_all)
+
     for a in order:
         best, best_cost = 0, np.inf
         for s in np.flatnonzero(f > 0):
@@ -96,7 +120,7 @@ def assign_acquisitions(
         sizes[best] += sizes_acq[a]
         bins[best] += counts[a]
     for _ in range(_MAX_PASSES):
-        if not _improve(code, counts, sizes_acq, sizes, bins, f, cost):
+        if not _improve(code, counts, sizes_acq, sizes, bins, f, cost, costs):
             break
     return code
 
@@ -108,10 +132,10 @@ def _improve(
     sizes: NDArray[np.float64],
     bins: NDArray[np.float64],
     f: NDArray[np.float64],
-    cost: object,
+    cost: Callable[[], float],
+    costs: Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]],
 ) -> bool:
     """One pass of single moves then pairwise swaps; True when anything improved."""
-    assert callable(cost)
     improved = False
     n_acq = len(code)
 
@@ -133,18 +157,36 @@ def _improve(
                 improved, current, origin = True, cost(), int(s)
             move(a, origin)
     for a in range(n_acq):
-        for b in range(a + 1, n_acq):
-            if code[a] == code[b]:
-                continue
+        # The swaps of a with b = a+1, a+2, ... in order, kept when they lower the cost: every
+        # b left is costed at once (counts are whole numbers, so the sums are exact and a
+        # swap tried and undone leaves the state as it was); the first one that helps is made
+        # and the scan goes on after it.
+        start = a + 1
+        while start < n_acq:
+            cand = np.arange(start, n_acq)
+            cand = cand[code[cand] != code[a]]
+            if cand.size == 0:
+                break
             current = cost()
-            sa, sb = int(code[a]), int(code[b])
-            move(a, sb)
+            sa, sb = int(code[a]), code[cand]
+            rows = np.arange(cand.size)
+            delta = sizes_acq[cand] - sizes_acq[a]  # what split sa gains, split sb loses
+            trial_sizes = np.repeat(sizes[None], cand.size, axis=0)
+            trial_sizes[rows, sa] += delta
+            trial_sizes[rows, sb] -= delta
+            delta_bins = counts[cand] - counts[a]
+            trial_bins = np.repeat(bins[None], cand.size, axis=0)
+            trial_bins[rows, sa] += delta_bins
+            trial_bins[rows, sb] -= delta_bins
+            better = np.flatnonzero(costs(trial_sizes, trial_bins) < current - 1e-12)
+            if better.size == 0:
+                break
+            b = int(cand[better[0]])
+            sb_b = int(code[b])
+            move(a, sb_b)
             move(b, sa)
-            if cost() < current - 1e-12:
-                improved = True
-            else:
-                move(a, sa)
-                move(b, sb)
+            improved = True
+            start = b + 1
     return improved
 
 

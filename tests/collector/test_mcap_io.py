@@ -135,6 +135,33 @@ def test_chunks_are_closed_by_age_so_a_crash_loses_little() -> None:
     assert len(spans) >= 5 and max(spans) <= 0.5 + 0.11  # the interval plus one event step
 
 
+def test_images_have_chunks_of_their_own(recording: bytes) -> None:
+    summary = make_reader(io.BytesIO(recording)).get_summary()
+    assert summary is not None
+    image_id = next(c.id for c in summary.channels.values() if c.topic == topics.CAMERA_IMAGE)
+    kinds = [set(c.message_index_offsets) for c in summary.chunk_indexes]
+    image_chunks = [k for k in kinds if image_id in k]
+    assert image_chunks and all(k == {image_id} for k in image_chunks)
+    assert len(image_chunks) < len(kinds)  # the other channels' chunks hold no image
+    reader = make_reader(io.BytesIO(recording))
+    frames = [m.sequence for _s, _c, m in reader.iter_messages(topics=[topics.CAMERA_FRAME])]
+    images = [m.sequence for _s, _c, m in reader.iter_messages(topics=[topics.CAMERA_IMAGE])]
+    assert images == frames == list(range(20))  # merged in log-time order by the reader
+
+
+def test_held_back_images_are_flushed_by_size_too() -> None:
+    stream = io.BytesIO()
+    sink = McapSink(stream, clock_ns=FakeClock(), chunk_size_bytes=1000)
+    sink.add_protobuf_channel(topics.CAMERA_IMAGE, CompressedImage)
+    rng = np.random.default_rng(0)
+    for i in range(10):
+        sink.write(topics.CAMERA_IMAGE, rng.bytes(400), log_time_ns=i, publish_time_ns=i)
+    assert len(stream.getvalue()) > 3 * 1000  # the clock never moved: size closed the chunks
+    sink.finish()
+    messages = list(make_reader(io.BytesIO(stream.getvalue())).iter_messages())
+    assert [m.log_time for _s, _c, m in messages] == list(range(10))
+
+
 def test_an_unfinished_stream_already_holds_every_flushed_chunk() -> None:
     stream = io.BytesIO()
     clock = FakeClock()

@@ -40,6 +40,13 @@ def _log_times(data: bytes) -> list[int]:
     return [m.log_time for _s, _c, m in make_reader(io.BytesIO(data)).iter_messages()]
 
 
+def _log_times_by_topic(data: bytes) -> dict[str, list[int]]:
+    found: dict[str, list[int]] = {}
+    for _s, channel, message in make_reader(io.BytesIO(data)).iter_messages():
+        found.setdefault(channel.topic, []).append(message.log_time)
+    return {topic: sorted(times) for topic, times in found.items()}
+
+
 def test_a_complete_file_comes_back_whole() -> None:
     stream = io.BytesIO()
     write_recording(stream, 1.0)
@@ -71,9 +78,12 @@ def test_any_truncation_keeps_a_prefix_of_whole_chunks(cut: float) -> None:
     out = io.BytesIO()
     report = recover_stream(io.BytesIO(truncated), out)
     assert report.lost_anything
-    full = sorted(_log_times(complete))
-    kept = sorted(_log_times(out.getvalue()))
-    assert kept == full[: len(kept)]  # a prefix: nothing invented, nothing out of order
+    full = _log_times_by_topic(complete)
+    kept = _log_times_by_topic(out.getvalue())
+    # per channel a prefix: nothing invented, nothing out of order (the images have chunks of
+    # their own, written after the other channels' chunk of the same interval: collector.mcap_io)
+    for topic, times in kept.items():
+        assert times == full[topic][: len(times)], topic
 
 
 def test_a_damaged_chunk_in_the_middle_is_dropped_and_the_rest_kept() -> None:
