@@ -44,7 +44,7 @@ def _encode(image: Any) -> Any:
 
 
 Camera.capture = _capture  # type: ignore[method-assign]
-firmware_stubs.gap8.encode_gap8 = _encode  # type: ignore[assignment]
+firmware_stubs.gap8.encode_gap8 = _encode  # type: ignore[attr-defined, assignment, unused-ignore]
 
 if __name__ == "__main__":
     app(args=sys.argv[1:], prog_name="emulate")

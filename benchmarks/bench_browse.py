@@ -43,7 +43,7 @@ class BaselineApp(BrowseApp):
         self._frustum.image = image
         wxyz, position = bs.camera_pose(track.x_m[i], track.y_m[i], track.z_m[i], track.yaw_deg[i])
         self._frustum.wxyz, self._frustum.position = wxyz, position
-        self._slider.value = i
+        self._slider.value = i  # type: ignore[misc]  # settable at run time (viser 1.1)
         self._info.content = bs.describe_frame(state, track)
         x = self._x_s.astype(np.float64)
         self._plot_range.data = (

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
@@ -108,12 +109,13 @@ def main() -> None:
     events = _stream(rng)
     payload_mb = sum(len(d) for _t, _n, d in events) / 1e6
     rows = []
+    runs: tuple[tuple[str, Callable[[Path], float]], ...] = (
+        ("raw file write", lambda p: _raw(p, events)),
+        ("McapSink, 0.5 s chunks (recorder)", lambda p: _sink(p, events, 500_000_000)),
+        ("McapSink, 1 MiB chunks only", lambda p: _sink(p, events, None)),
+    )
     with tempfile.TemporaryDirectory() as tmp:
-        for name, run in (
-            ("raw file write", lambda p: _raw(p, events)),
-            ("McapSink, 0.5 s chunks (recorder)", lambda p: _sink(p, events, 500_000_000)),
-            ("McapSink, 1 MiB chunks only", lambda p: _sink(p, events, None)),
-        ):
+        for name, run in runs:
             path = Path(tmp) / "out.bin"
             best = min(run(path) for _ in range(3))
             rows.append((name, best, path.stat().st_size / 1e6))

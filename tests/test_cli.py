@@ -26,7 +26,10 @@ def test_help_lists_every_registered_command() -> None:
     result = runner.invoke(app, ["--help"])
     assert result.exit_code == 0
     names = list(app.registered_commands) + [
-        c for g in app.registered_groups for c in g.typer_instance.registered_commands
+        c
+        for g in app.registered_groups
+        if g.typer_instance is not None
+        for c in g.typer_instance.registered_commands
     ]
     for command in names:
         assert command.callback is not None

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import io
 from collections.abc import Iterator
 from pathlib import Path
@@ -47,7 +48,7 @@ def events(seconds: float, seed: int = 0) -> Iterator[tuple[int, object]]:
     out: list[tuple[int, object]] = []
     for i, frame in enumerate(frames):
         t = T0_NS + i * 100_000_000
-        out.append((t, DecodedFrame(**{**_fields(frame), "host_receive_ns": t})))
+        out.append((t, dataclasses.replace(frame, host_receive_ns=t)))
     for k in range(int(seconds * 100)):
         t = T0_NS + k * 10_000_000 + 1
         tick = (k * 2) // 3
@@ -87,10 +88,6 @@ def events(seconds: float, seed: int = 0) -> Iterator[tuple[int, object]]:
         )
     out.append((T0_NS + 5, LogEvent("info", "connect: radio udp://127.0.0.1:1", T0_NS + 5)))
     return iter(sorted(out, key=lambda pair: pair[0]))
-
-
-def _fields(frame: DecodedFrame) -> dict[str, object]:
-    return {name: getattr(frame, name) for name in DecodedFrame.__dataclass_fields__}
 
 
 def write_recording(

@@ -40,7 +40,7 @@ def _foreign_file(times_ns: list[int]) -> bytes:
     channel = writer.register_channel("/chatter", "cdr", schema)
     for t in times_ns:
         writer.add_message(channel, t, b"\x00\x01", t)
-    writer.finish()
+    writer.finish()  # type: ignore[no-untyped-call]
     return stream.getvalue()
 
 

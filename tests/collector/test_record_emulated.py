@@ -14,6 +14,7 @@ import time
 import zlib
 from collections import Counter
 from pathlib import Path
+from typing import Any, TypeVar, cast
 
 import cv2
 import numpy as np
@@ -39,6 +40,7 @@ from tests.collector.conftest import (
 )
 from tests.collector.test_mcap_io import EXPECTED_CHANNELS
 
+K = TypeVar("K")
 FLIGHT_S = 20  # the figure: 20 s at time-scale 1
 # which truth column identifies a block's rows (truth samples are one table for all blocks)
 BLOCK_KEY = {spec.name: spec.variables[0] for spec in LOG_BLOCKS}
@@ -81,7 +83,7 @@ def _truth_sample_keys(samples: pd.DataFrame, block: str) -> Counter[tuple[int, 
     )
 
 
-def _coverage(truth: Counter[object], got: Counter[object]) -> float:
+def _coverage(truth: Counter[K], got: Counter[K]) -> float:
     total = sum(truth.values())
     return sum((truth & got).values()) / total if total else 0.0
 
@@ -172,10 +174,11 @@ def test_a_second_independent_reader_agrees(
     assert doc["viaIndex"] == python_counts
     channels = {
         c["topic"]: (c["schemaName"], c["schemaEncoding"], c["messageEncoding"])
-        for c in doc["channels"]
-    }  # type: ignore[attr-defined]
+        for c in cast(list[dict[str, str]], doc["channels"])
+    }
     assert channels == EXPECTED_CHANNELS
-    assert doc["metadata"]["acquisition"]["light"] == "dark"  # type: ignore[index]
+    metadata = cast(dict[str, dict[str, Any]], doc["metadata"])
+    assert metadata["acquisition"]["light"] == "dark"
 
 
 @pytest.mark.slow
@@ -196,7 +199,9 @@ def test_inspect_reports_the_rates(flight: tuple[Path, Emulator, str]) -> None:
 
 @pytest.mark.slow
 def test_kill_9_then_recover_keeps_everything_older_than_2_s(tmp_path: Path) -> None:
-    seed = int(np.random.SeedSequence().entropy % 2**32)  # random moment, reproducible from the log
+    seed = (
+        cast(int, np.random.SeedSequence().entropy) % 2**32
+    )  # random moment, reproducible from the log
     kill_after_s = float(np.random.default_rng(seed).uniform(3.0, 6.0))
     emulator = start_emulator(tmp_path, "--seed", "5")
     recorder = start_recorder(emulator, tmp_path / "sessions", "--name", "killed")

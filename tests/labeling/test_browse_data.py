@@ -73,7 +73,7 @@ def _jpeg(value: int) -> bytes:
 
 def _write_dataset(root: Path) -> None:
     """A small dataset in DESIGN §5's shape: two splits, one augmented copy to be skipped."""
-    rows = {
+    rows: dict[str, list[tuple[str, int, str | None]]] = {
         "train": [("a1", 0, None), ("a1", 1, None), ("a1", 1, '{"flip": true}')],
         "test": [("b2", 5, None), ("b2", 6, None), ("b2", 7, None)],
     }
@@ -212,22 +212,26 @@ def test_concurrent_edits_all_land_in_the_sidecar(tmp_path: Path) -> None:
         reopened.close()
 
 
+def _playing(viewer: BrowseApp) -> bool:
+    return viewer.state.playing
+
+
 @pytest.mark.slow
 def test_play_follows_the_recorded_times_and_stops_at_the_end(tmp_path: Path) -> None:
     write_acquisition(tmp_path, "acq0", n_frames=8, seed=1)  # ~0.7 s of flight
     viewer = BrowseApp(open_source(tmp_path), port=0)
     try:
         viewer.set_playing(True)
-        assert viewer.state.playing
+        assert _playing(viewer)
         deadline = time.monotonic() + 30.0
-        while viewer.state.playing:
+        while _playing(viewer):
             assert time.monotonic() < deadline, "playback never reached the end"
             time.sleep(0.05)
         assert viewer.state.frame_index == 7
         viewer.set_playing(True)  # at the end: rewinds and plays again
-        assert viewer.state.playing and viewer.state.frame_index == 0
+        assert _playing(viewer) and viewer.state.frame_index == 0
         viewer.step(+1)  # stepping pauses
-        assert not viewer.state.playing and viewer.state.frame_index == 1
+        assert not _playing(viewer) and viewer.state.frame_index == 1
     finally:
         viewer.close()
 
