@@ -43,7 +43,7 @@ def test_nothing_listening_exits_2_within_the_timeout_naming_the_uri(tmp_path: P
             "--connect-timeout",
             "2",
             "--duration",
-            "5",
+            "600",  # a recorder without its own timeout would still be waiting at 60 s
         ],
         capture_output=True,
         text=True,
@@ -54,7 +54,8 @@ def test_nothing_listening_exits_2_within_the_timeout_naming_the_uri(tmp_path: P
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and radio in lines[0], proc.stderr
-    assert elapsed < 2 + 2 * startup_s + 2, (elapsed, startup_s)  # timeout + start-up
+    # the timeout + start-up (record imports cflib, heavier than --version) + slack for a loaded box
+    assert elapsed < 2 + 3 * startup_s + 8, (elapsed, startup_s)
     assert not out.exists() or not list(out.iterdir())  # nothing partial
 
 
