@@ -35,7 +35,7 @@ class AeModel:
 
     target: float = 0.40  # mean linear intensity the AE aims for
     rate: float = 0.35  # fraction of the log error corrected per frame
-    leak_frames: float = 300.0  # the reconstruction forgets errors over ~30 s at 10 frame/s
+    leak_frames: float = 3000.0  # the reconstruction forgets errors over ~5 min at 10 frame/s
     max_fill_frames: int = 10  # missing frames beyond this (a stall) are not bridged
     typical_ns: int = 8_000_000  # median exposure assumed over the calibration window
     min_ns: int = 500_000
@@ -59,28 +59,39 @@ def linear_mean(gray: NDArray[np.uint8], gamma: float = HIMAX_GAMMA) -> float:
 class ExposureTracker:
     """Causal log-exposure (relative, natural log) of each frame from its predecessors' means.
 
-    ``push(seq, mean)`` in frame order returns the frame's relative log exposure ``h``; the
+    ``push(tick, mean)`` in arrival order returns the frame's relative log exposure ``h``; the
     exposure is ``typical · exp(h − median h of the calibration window)``, clipped to the bounds.
+    Frames the camera took but the host never got (drops: a tick step of two or more frame
+    intervals, the interval being the median of the last 15 steps) repeat the last step.
     """
 
-    __slots__ = ("_h", "_last_seq", "_last_step", "_model")
+    __slots__ = ("_h", "_last_step", "_last_tick", "_model", "_steps")
 
     def __init__(self, model: AeModel) -> None:
         self._model = model
         self._h = 0.0  # log exposure of the next frame (relative)
-        self._last_seq: int | None = None
+        self._last_tick: int | None = None
         self._last_step = 0.0
+        self._steps: list[int] = []  # recent tick steps between consecutive frames
 
-    def push(self, seq: int, mean_linear: float) -> float:
+    def push(self, tick: int, mean_linear: float) -> float:
         m = self._model
         keep = 1.0 - 1.0 / m.leak_frames
-        if self._last_seq is not None:
-            missing = seq - self._last_seq - 1
-            if 0 < missing <= m.max_fill_frames:  # (a restart or a stall: nothing to bridge)
-                for _ in range(missing):  # the AE ran on the frames we did not get
-                    self._h = keep * self._h + self._last_step
+        if tick > 0 and self._last_tick is not None and tick > self._last_tick:
+            step = tick - self._last_tick
+            if len(self._steps) >= 5:
+                interval = float(np.median(self._steps))
+                missing = round(step / interval) - 1
+                if 0 < missing <= m.max_fill_frames:  # (beyond: a stall, nothing to bridge)
+                    for _ in range(missing):  # the AE ran on the frames we did not get
+                        self._h = keep * self._h + self._last_step
+                if missing == 0:
+                    self._steps = [*self._steps[-14:], step]
+            else:
+                self._steps.append(step)
+        if tick > 0:
+            self._last_tick = tick
         h = self._h
-        self._last_seq = seq
         if math.isfinite(mean_linear) and mean_linear > 0:
             self._last_step = m.rate * (math.log(m.target) - math.log(max(mean_linear, 1e-3)))
         self._h = keep * self._h + self._last_step

@@ -4,15 +4,29 @@
 ``argmin |state_tick − image_tick|`` (pulp-dronet ``dataset_post_processing.py``): one
 ``searchsorted`` over the sorted state times, the nearer neighbour, and a maximum gap beyond which
 the frame is flagged unmatched (-1) instead of silently taking a far-away state.
+``match_epoch`` is the engine's matching stage: the placed frames of one STM32 epoch, their
+exposure times (latch − latency), against that epoch's placed state samples.
 """
 
 from __future__ import annotations
 
+import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from collector.sync_types import (
+    CTRL_YAW_VAR,
+    POSE_VARS,
+    RANGE_VAR,
+    STATUS_VAR,
+    YAW_CMD_VAR,
+    EpochState,
+    FrameState,
+)
 
 I64 = NDArray[np.int64]
 F64 = NDArray[np.float64]
@@ -106,3 +120,87 @@ class SyncMatch:
     def from_json(cls, obj: dict[str, Any]) -> SyncMatch:
         fields: dict[str, Any] = {name: obj.get(name) for name in cls.__slots__}
         return cls(**fields)
+
+
+def block_series(ep: EpochState, block: int) -> tuple[I64, I64, I64]:
+    """(device ns, tick, uid) of one block's placed samples in an epoch, sorted by time."""
+    rows = sorted(ep.refined.get(block, []))
+    arr = np.asarray(rows, dtype=np.int64).reshape(-1, 3)
+    return arr[:, 0], arr[:, 1], arr[:, 2]
+
+
+def match_epoch(
+    ep: EpochState,
+    frames: Sequence[FrameState],
+    latency_ns: F64,
+    *,
+    primary_block: int,
+    var_block: Mapping[str, tuple[int, int]],
+    values: Mapping[int, tuple[float, ...]],
+    max_gap_ns: int,
+) -> list[SyncMatch]:
+    """Match placed frames of ``ep`` at ``latch − latency``: nearest primary-block state within
+    the gap (range, status from it), continuous values interpolated from their own blocks."""
+
+    def column(uids: I64, var: str) -> F64:
+        _, col = var_block[var]
+        return np.asarray([values[u][col] for u in uids.tolist()], dtype=np.float64)
+
+    gap = max_gap_ns
+    t_e = np.rint(np.asarray([f.latch_ns for f in frames]) - latency_ns).astype(np.int64)
+    t_p, tick_p, uid_p = block_series(ep, primary_block)
+    idx = match_nearest(t_e, t_p, gap)
+    found = idx >= 0
+    near = np.where(found, idx, 0)
+    series: dict[str, F64] = {}
+    for var in (RANGE_VAR, STATUS_VAR):
+        series[var] = column(uid_p[near], var) if t_p.size else np.full(t_e.size, np.nan)
+    for var in (YAW_CMD_VAR, CTRL_YAW_VAR, *POSE_VARS):
+        if var not in var_block:
+            series[var] = np.full(t_e.size, np.nan)
+            continue
+        b, _ = var_block[var]
+        t_b, _, uid_b = block_series(ep, b)
+        series[var] = interpolate_at(
+            t_e, t_b, column(uid_b, var), gap, angle_deg=var == POSE_VARS[3]
+        )
+    out = []
+    for j, frame in enumerate(frames):
+        if not found[j]:
+            out.append(
+                SyncMatch(
+                    frame.seq, frame.tick, frame.camera_epoch, False, int(t_e[j]), frame.host_ns
+                )
+            )
+            continue
+        t_state = int(t_p[idx[j]])
+        out.append(
+            SyncMatch(
+                frame_seq=frame.seq,
+                frame_tick=frame.tick,
+                epoch=frame.camera_epoch,
+                matched=True,
+                t_exposure_ns=int(t_e[j]),
+                host_receive_ns=frame.host_ns,
+                t_state_ns=t_state,
+                residual_ns=t_state - int(t_e[j]),
+                state_tick=int(tick_p[idx[j]]),
+                range_mm=_int_or_none(series[RANGE_VAR][j]),
+                range_status=_int_or_none(series[STATUS_VAR][j]),
+                yaw_rate_cmd_dps=_float_or_none(series[YAW_CMD_VAR][j]),
+                controller_yaw_rate_dps=_float_or_none(series[CTRL_YAW_VAR][j]),
+                x_m=_float_or_none(series[POSE_VARS[0]][j]),
+                y_m=_float_or_none(series[POSE_VARS[1]][j]),
+                z_m=_float_or_none(series[POSE_VARS[2]][j]),
+                yaw_deg=_float_or_none(series[POSE_VARS[3]][j]),
+            )
+        )
+    return out
+
+
+def _int_or_none(value: float) -> int | None:
+    return round(value) if math.isfinite(value) else None
+
+
+def _float_or_none(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None

@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from collector.sync_clock import (
     ClockLine,
+    _norm_cdf,
     fit_plausible_line,
     placement_stats,
     refine_schedule,
@@ -44,6 +45,7 @@ class SegmentInput:
     consistency_ticks: int  # a frame's host time this far before or after its tick: inconsistent
     max_late_ticks: int = 100  # ...unless it is late by at most this (a stalled host)
     max_drift_ppm: float = 10_000.0  # a fitted tick rate further from nominal is not believed
+    frame_late_fraction: float = 0.0  # prior share of frames read late by a busy host
 
 
 def _place(lo: F64, hi: F64, mu: F64, sigma: float) -> F64:
@@ -53,6 +55,32 @@ def _place(lo: F64, hi: F64, mu: F64, sigma: float) -> F64:
     t = truncated_normal_mean(lo, hi, mu, sigma)
     stalled = mu - hi > 4 * sigma + 2 * (hi - lo)
     return np.where(stalled, (lo + hi) / 2, t)
+
+
+LATE_SPAN_NS = 100e6  # a badly delayed arrival is late by anything up to ~100 ms
+
+
+def _place_mixture(lo: F64, hi: F64, mu: F64, sigma: float, late_fraction: float) -> F64:
+    """Placement under host delays that are mostly Gaussian jitter and sometimes a late read.
+
+    A fraction ``late_fraction`` of arrivals is late by anything up to ``LATE_SPAN_NS`` (the
+    reading thread was descheduled on a loaded host); those say only "before my host time", so
+    the tick's middle. The posterior mean weighs the truncated-normal mean against the middle by
+    the two explanations' likelihoods. Worked numbers: σ = 1 ms, 5 % late reads: an arrival
+    2.4 ms past the end of its tick is as likely jitter as a late read.
+    """
+    t = truncated_normal_mean(lo, hi, mu, sigma)
+    if not late_fraction > 0 or not math.isfinite(sigma):
+        return _place(lo, hi, mu, sigma)
+    s = max(sigma, 1.0)
+    width = np.maximum(hi - lo, 1.0)
+    mass = _norm_cdf((hi - mu) / s) - _norm_cdf((lo - mu) / s)
+    like_jitter = (1.0 - late_fraction) * mass / width
+    like_late = np.where(mu >= lo, late_fraction / LATE_SPAN_NS, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.where(like_jitter + like_late > 0, like_jitter / (like_jitter + like_late), 1.0)
+    out: F64 = w * t + (1.0 - w) * (lo + hi) / 2
+    return out
 
 
 @dataclass(frozen=True, slots=True)
@@ -124,7 +152,7 @@ def place_segment(inp: SegmentInput) -> SegmentResult:
     consistent = near | ((late > 0) & (late <= inp.max_late_ticks * max(period, 1.0)))
     f_stats = placement_stats(f_u[near], period)
     offset = f_stats.offset_ns if math.isfinite(f_stats.jitter_ns) else 0.0
-    latch = _place(f_lo, f_hi, f_mu - offset, f_stats.jitter_ns)
+    latch = _place_mixture(f_lo, f_hi, f_mu - offset, f_stats.jitter_ns, inp.frame_late_fraction)
     f_core = (inp.frame_tick >= inp.core_lo_tick) & (inp.frame_tick < inp.core_hi_tick)
     return SegmentResult(
         line=line,

@@ -41,7 +41,7 @@ def test_the_tracker_follows_the_ae_into_a_dark_stretch() -> None:
     radiance = np.concatenate([np.full(200, 0.40), np.full(30, 0.40 / 3), np.full(200, 0.40)])
     true, means = _ae_loop(radiance, model)
     tracker = ExposureTracker(model)
-    h = np.asarray([tracker.push(seq, m) for seq, m in enumerate(means.tolist())])
+    h = np.asarray([tracker.push(7 * (k + 1), m) for k, m in enumerate(means.tolist())])
     offset = anchor_offset(h, model)
     got = np.asarray([exposure_ns(x, offset, model) for x in h.tolist()])
     assert np.abs(got - true).max() < 3 * MS  # the leak (forgetting JPEG errors) costs a little
@@ -51,9 +51,11 @@ def test_the_tracker_follows_the_ae_into_a_dark_stretch() -> None:
 def test_missing_frames_repeat_the_last_step_and_unknown_means_change_nothing() -> None:
     model = AeModel(leak_frames=math.inf)
     tracker = ExposureTracker(model)
-    tracker.push(0, model.target / math.e)  # step +rate
-    assert tracker.push(3, math.nan) == pytest.approx(3 * model.rate)  # seq 1, 2 bridged
-    assert tracker.push(4, math.nan) == pytest.approx(4 * model.rate)
+    for k in range(6):  # a frame every 7 ticks, each at the target: no step
+        assert tracker.push(7 * (k + 1), model.target) == 0.0
+    tracker.push(49, model.target / math.e)  # this frame asks for +rate
+    assert tracker.push(63, math.nan) == pytest.approx(2 * model.rate)  # tick 56 was dropped
+    assert tracker.push(70, math.nan) == pytest.approx(3 * model.rate)  # unknown: same step
     assert exposure_ns(math.nan, 0.0, model) == model.typical_ns
     assert exposure_ns(100.0, 0.0, model) == model.max_ns
 
