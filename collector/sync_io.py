@@ -140,7 +140,8 @@ def _read(
             frames.append(json.loads(message.data))
         elif channel.topic == topics.CAMERA_IMAGE:
             try:
-                images[message.log_time] = CompressedImage.FromString(message.data).data
+                # by sequence (= the frame's seq): frames read in one burst share a log time
+                images[message.sequence] = CompressedImage.FromString(message.data).data
             except DecodeError:
                 continue
         else:
@@ -151,7 +152,7 @@ def _read(
     motion = ImageMotion()
     shifts, means = [], []
     for f in frames:
-        shifts.append(motion.shift_px(images.get(int(f["host_receive_ns"]), b"")))
+        shifts.append(motion.shift_px(images.get(int(f["seq"]), b"")))
         means.append(motion.mean_linear)
     table = FrameTable(
         seq=np.asarray([f["seq"] for f in frames], dtype=np.int64),
