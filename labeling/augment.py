@@ -74,8 +74,9 @@ def augment_image(image: NDArray[np.uint8], params: AugmentParams) -> NDArray[np
         work *= _vignette(s, params.vignetting)
     if params.blur_sigma_px > 0:
         work = np.asarray(cv2.GaussianBlur(work, (0, 0), params.blur_sigma_px), dtype=np.float32)
-    result: NDArray[np.uint8] = np.clip(np.rint(work), 0, 255).astype(np.uint8)
-    return result
+    # work >= 0 (gains > 0, vignetting <= 1): |x| rounded half-even and saturated is exactly
+    # np.clip(np.rint(work), 0, 255), in one pass instead of three
+    return np.asarray(cv2.convertScaleAbs(work), dtype=np.uint8)
 
 
 def _vignette(size: int, strength: float) -> NDArray[np.float32]:

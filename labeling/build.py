@@ -15,7 +15,9 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import importlib
 import multiprocessing
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -51,6 +53,11 @@ from schemas.acquisition import Characteristics
 MAX_JPEG_SIDE_PX = 4096  # the GAP8 sends 324 x 244; the dataset's width/height are int16
 
 BATCH_ROWS = 64  # rows per Parquet record batch: ~64 x 3 kB JPEGs in memory per worker
+# zstd for every column but the JPEGs (already compressed: zstd would cost a third of the
+# Parquet writing for ~9 % of their bytes, and the trainer's reads would pay it again), and no
+# dictionary for them (every image is unique; the writer would hash them all to find out)
+_COMPRESSION = {f.name: ("none" if f.name == "image" else "zstd") for f in FRAME_SCHEMA}
+_DICTIONARY = [f.name for f in FRAME_SCHEMA if f.name != "image"]
 _R = TypeVar("_R")
 
 
@@ -197,7 +204,10 @@ class _PartWriters:
             directory = self.root / DATA_DIR / f"{PARTITION_KEY}={split}"
             directory.mkdir(parents=True, exist_ok=True)
             self.writers[split] = pq.ParquetWriter(
-                directory / f"{self.acquisition_id}.parquet", FRAME_SCHEMA, compression="zstd"
+                directory / f"{self.acquisition_id}.parquet",
+                FRAME_SCHEMA,
+                compression=_COMPRESSION,
+                use_dictionary=_DICTIONARY,
             )
         self.writers[split].write_batch(pa.RecordBatch.from_pylist(rows, schema=FRAME_SCHEMA))
         self.buffers[split] = []
@@ -345,9 +355,12 @@ def build_dataset(
     card_template: Path | None = None,
 ) -> BuildOutcome:
     """Build ``out`` from the recordings in ``sessions``; nothing is left at ``out`` on failure."""
-    from labeling.card import write_card_and_manifest  # matplotlib: not in the workers
-
     paths = find_recordings(sessions)
+    if workers > 1 and len(paths) > 1:  # the parent waits for its workers meanwhile
+        card_import = threading.Thread(
+            target=importlib.import_module, args=("labeling.card",), daemon=True
+        )
+        card_import.start()  # matplotlib: ~1 s to import, never in the workers
     with (
         atomic_directory(out, overwrite=overwrite) as tmp,
         _worker_pool(workers, len(paths)) as pool,
@@ -383,5 +396,7 @@ def build_dataset(
         except OSError as err:
             raise DatasetError(f"cannot write the dataset into {str(out)!r}: {err}") from err
         outcome = BuildOutcome(out, tuple(labelled), tuple(written), plan, config)
+        from labeling.card import write_card_and_manifest  # waits for the import above, if any
+
         write_card_and_manifest(outcome, tmp, card_template=card_template)
     return outcome

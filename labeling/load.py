@@ -21,6 +21,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import IO, Any
 
+import msgspec
 import numpy as np
 import pandas as pd
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
@@ -36,6 +37,7 @@ from schemas.acquisition import Characteristics
 from schemas.errors import ConfigError
 from schemas.overrides import OVERRIDES_SUFFIX, Overrides, parse_overrides
 
+_JSON = msgspec.json.Decoder()  # what json.loads returns, ~2x faster on the log blocks
 MCAP_SUFFIX = ".mcap"
 RESYNC_SUFFIX = ".resync.mcap"  # `dronet-collect resync NAME.mcap` writes NAME.resync.mcap
 REQUIRED_TOPICS = (topics.CAMERA_IMAGE, topics.CAMERA_FRAME)
@@ -248,16 +250,23 @@ def _read_json_topics(
     try:
         for channel_id, _seq, _t, data in iter_channel_messages(stream, summary.chunk_indexes, ids):
             raw[channel_id].append(data)
-        # one json.loads per topic: the messages joined into one JSON array
+        # one decode per topic: the messages joined into one JSON array
         decoded: dict[str, list[dict[str, Any]]] = {}
         for channel_id, datas in raw.items():
-            docs = json.loads(b"[" + b",".join(datas) + b"]")
+            docs = _decode_json_array(b"[" + b",".join(datas) + b"]")
             if len(docs) != len(datas) or not all(isinstance(doc, dict) for doc in docs):
                 raise ValueError(f"{ids[channel_id]} holds a message that is not a JSON object")
             decoded[ids[channel_id]] = docs
         return decoded
     except (McapError, struct.error, ValueError, EOFError, OSError) as err:
         raise _damaged(path, err) from err
+
+
+def _decode_json_array(blob: bytes) -> Any:
+    try:
+        return _JSON.decode(blob)
+    except msgspec.DecodeError:  # msgspec refuses NaN/Infinity, which Python's json writes
+        return json.loads(blob)
 
 
 def _frame_table(
