@@ -39,7 +39,7 @@ import numpy as np
 from collector.errors import SyncError
 from collector.sync_calibrate import EPOCH_AXIS_NS, LatencyModel
 from collector.sync_clock import EpochTracker
-from collector.sync_epoch import EpochClock
+from collector.sync_epoch import EpochClock, ReadCheck
 from collector.sync_exposure import ExposureTracker
 from collector.sync_latency import LatencyEstimate, LatencySource
 from collector.sync_match import SyncMatch, block_series, match_epoch
@@ -151,6 +151,7 @@ class SyncEngine:
         self._clock = EpochClock(config, self._periods)
         self._latency = LatencyModel(config)
         self._exposure = ExposureTracker(config.ae)
+        self._reads = ReadCheck()
         self._values: dict[int, tuple[float, ...]] = {}
         self._uid = 0
         self._dedup: dict[tuple[int, int, tuple[float, ...]], None] = {}
@@ -232,6 +233,9 @@ class SyncEngine:
             frame.entropy_bytes = float(entropy)
             if 0 < first_byte_ns < host_ns:
                 frame.span_ns = self.config.time_scale * (host_ns - first_byte_ns)
+            if 0 < first_byte_ns <= host_ns:
+                span = self.config.time_scale * (host_ns - first_byte_ns)
+                frame.late_read = self._reads.late(frame.entropy_bytes, span)
         self._frames[frame.rank] = frame
         self._next_rank += 1
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import bisect
 import math
+from collections import deque
 
 import numpy as np
 
@@ -82,6 +83,7 @@ class EpochClock:
                 frame_tick=np.asarray([f.tick for f in window], dtype=np.int64),
                 frame_host_ns=np.asarray([f.host_ns for f in window], dtype=np.int64)
                 - ep.first_host_ns,
+                frame_late_read=np.asarray([f.late_read for f in window], dtype=np.bool_),
                 anchor_host_ns=ep.anchor,
                 previous_line=ep.last_line,
                 time_scale=cfg.time_scale,
@@ -139,6 +141,38 @@ class EpochClock:
         if state_watermark < bound:
             return False
         return frame_watermark >= bound or state_watermark >= bound + cfg.hold_host_ns
+
+
+class ReadCheck:
+    """Flags frames whose host read times show the host was late reading them.
+
+    The GAP8 sends a frame's chunks over ~15–25 ms as they are coded, so the span from its first
+    entropy bytes to its last (``host_first_byte_ns`` → ``host_receive_ns``) grows with its size
+    about linearly. A host that was descheduled reads the whole frame at once (span ≈ 0) or its
+    last chunk late (span too long): its receive time is then no evidence of the latch, and the
+    frame is placed in the middle of its tick. Expected span: the median span per byte of the
+    last 64 measured frames; a frame is late-read when it is off by more than 4 ms and 4 robust
+    sigmas. Causal, in arrival order, so online and offline agree.
+    """
+
+    __slots__ = ("_history",)
+
+    def __init__(self) -> None:
+        self._history: deque[tuple[float, float]] = deque(maxlen=64)
+
+    def late(self, entropy_bytes: float, span_ns: float) -> bool:
+        if not (math.isfinite(entropy_bytes) and entropy_bytes > 0 and math.isfinite(span_ns)):
+            return False
+        late = False
+        if len(self._history) >= 16:
+            hist = np.asarray(self._history, dtype=np.float64)
+            per_byte = float(np.median(hist[:, 1] / hist[:, 0]))
+            resid = hist[:, 1] - per_byte * hist[:, 0]
+            sigma = 1.4826 * float(np.median(np.abs(resid - np.median(resid))))
+            late = abs(span_ns - per_byte * entropy_bytes) > max(4e6, 4 * sigma)
+        if span_ns > 0 and not late:
+            self._history.append((entropy_bytes, span_ns))
+        return late
 
 
 def consolidate(ep: EpochState) -> None:

@@ -38,6 +38,7 @@ class SegmentInput:
     block_period_ns: tuple[int, ...]
     frame_tick: I64
     frame_host_ns: I64
+    frame_late_read: NDArray[np.bool_] | None  # frames the host read late: tick middle
     anchor_host_ns: float | None  # host time of tick 0 of the epoch; None: this segment sets it
     previous_line: ClockLine | None
     time_scale: float  # device ns per host ns
@@ -148,11 +149,17 @@ def place_segment(inp: SegmentInput) -> SegmentResult:
     f_mu = k * (inp.frame_host_ns.astype(np.float64) - anchor) + period / 2
     f_u = f_mu - f_lo
     late = f_u - period / 2
+    late_read = (
+        np.zeros(f_tick.size, dtype=np.bool_)
+        if inp.frame_late_read is None
+        else np.asarray(inp.frame_late_read, dtype=np.bool_)
+    )
     near = np.abs(late) <= inp.consistency_ticks * max(period, 1.0)
     consistent = near | ((late > 0) & (late <= inp.max_late_ticks * max(period, 1.0)))
-    f_stats = placement_stats(f_u[near], period)
+    f_stats = placement_stats(f_u[near & ~late_read], period)
     offset = f_stats.offset_ns if math.isfinite(f_stats.jitter_ns) else 0.0
     latch = _place_mixture(f_lo, f_hi, f_mu - offset, f_stats.jitter_ns, inp.frame_late_fraction)
+    latch = np.where(late_read, (f_lo + f_hi) / 2, latch)
     f_core = (inp.frame_tick >= inp.core_lo_tick) & (inp.frame_tick < inp.core_hi_tick)
     return SegmentResult(
         line=line,

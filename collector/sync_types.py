@@ -171,6 +171,7 @@ class FrameState:
     span_ns: float = math.nan  # first entropy bytes → last bytes, device ns (NaN: unknown)
     entropy_bytes: float = math.nan  # JPEG size minus header and footer (NaN: unknown)
     ae_log: float = math.nan  # relative log exposure from the AE reconstruction
+    late_read: bool = False  # its chunks' host times say the host read it late (see sync_epoch)
 
 
 @dataclass(slots=True)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from collector.sync_clock import EpochRule, assign_epochs, fit_plausible_line
+from collector.sync_epoch import ReadCheck
 from collector.sync_exposure import (
     AeModel,
     ExposureTracker,
@@ -94,3 +95,14 @@ def test_a_stall_is_late_arrivals_not_new_epochs() -> None:
     got = assign_epochs(tick, host, EpochRule())
     assert got.epoch.tolist() == [0] * tick.size
     assert got.accepted.all()
+
+
+def test_a_frame_read_at_once_or_with_a_late_last_chunk_is_flagged() -> None:
+    check = ReadCheck()
+    rng = np.random.default_rng(0)
+    for size in rng.uniform(3_000, 7_000, 40).tolist():  # span ≈ 3.3 µs per byte ± 0.5 ms
+        assert not check.late(size, 3_300.0 * size + rng.normal(0, 500_000))
+    assert check.late(5_000, 0.0)  # all chunks read in one recv: the host was away
+    assert check.late(5_000, 3_300.0 * 5_000 + 30 * MS)  # the last chunk read 30 ms late
+    assert not check.late(5_000, 3_300.0 * 5_000 + 1 * MS)
+    assert not check.late(math.nan, 0.0)  # no size, no opinion
