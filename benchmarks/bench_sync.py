@@ -9,7 +9,8 @@
     timed on a subset and extrapolated), plus the whole clock model on a long synthetic flight.
 (b) Emulated acquisitions (``dronet-collect emulate`` + ``record`` + ``resync``), default sync
     settings (latency *estimated*), scored against the emulator's ``--truth``: error of the
-    exposure estimate and of the matched state's true time, ours beside the anchor's; then a run
+    exposure estimate and of the matched state's true time, ours beside the anchor's (and beside
+    ours with the exposure fixed at 8 ms instead of reconstructed from brightness); then a run
     with frame drops, radio loss and an STM32 reboot, where no frame may be matched across a gap
     or an epoch.
 """
@@ -198,7 +199,7 @@ def evaluate(mcap: Path, truth: Path, config: SyncConfig) -> tuple[Scores, Score
         for i, m in enumerate(rows):
             if m is None or not m.matched or m.state_tick is None or m.t_state_ns is None:
                 continue
-            for e in sorted({int(k[0]) for k in by_tick}):
+            for e in sorted({int(k[0]) for k in by_tick}):  # type: ignore[index]
                 cands = by_tick.get((e, m.state_tick))
                 if cands is not None:
                     j = int(np.argmin(np.abs(cands - m.t_state_ns)))
@@ -242,7 +243,7 @@ def evaluate(mcap: Path, truth: Path, config: SyncConfig) -> tuple[Scores, Score
     joined = np.isin(rec_ticks, first_true.index.to_numpy()) & before
     realtime = math.nan
     if joined.sum() > 10:
-        sim = first_true.loc[rec_ticks[joined]].to_numpy().astype(np.float64)
+        sim = first_true.reindex(rec_ticks[joined]).to_numpy().astype(np.float64)
         host = rec_range.host_ns[joined].astype(np.float64)
         realtime = float(np.polyfit(sim - sim[0], host - host[0], 1)[0])
     lat = result.summary.latency
@@ -290,6 +291,13 @@ def accuracy() -> None:
             offline, online, anchor, line = evaluate(mcap, truth, config)
             print(_row(f"{name}: ours (resync, default)", offline))
             print(_row(f"{name}: ours (online, as recorded)", online))
+            fixed_exposure = SyncConfig(exposure_ns=8_000_000)  # session 1's model, same run
+            print(
+                _row(
+                    f"{name}: ours (resync, exposure fixed 8 ms)",
+                    evaluate(mcap, truth, fixed_exposure)[0],
+                )
+            )
             if calibrated_ns is not None:
                 fixed = SyncConfig(latency_ns=calibrated_ns)
                 print(

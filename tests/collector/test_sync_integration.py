@@ -21,7 +21,7 @@ def _bodies(path: Path) -> list[dict[str, object]]:
     with path.open("rb") as stream:
         reader = make_reader(stream)
         out = [json.loads(m.data) for _, _, m in reader.iter_messages(topics=["/sync/match"])]
-    return sorted(out, key=lambda b: int(b["frame_seq"]))  # type: ignore[call-overload]
+    return sorted(out, key=lambda b: int(b["frame_seq"]))
 
 
 def test_online_equals_resync_and_nothing_matches_across_a_reboot(
@@ -69,7 +69,7 @@ def test_online_equals_resync_and_nothing_matches_across_a_reboot(
     assert matched
     # after the reboot the STM32 counts from 0 while the GAP8 does not: never matched there
     for m in matched:
-        exposure = int(truth.loc[m.frame_tick, "exposure_ns"])
+        exposure = int(truth["exposure_ns"].loc[m.frame_tick])
         assert exposure < reboot_s * 1e9 + 60e6, m
         assert m.residual_ns is not None and abs(m.residual_ns) <= 30_000_000
     before = truth[truth["exposure_ns"] < (reboot_s - 1) * 1e9]

@@ -53,7 +53,8 @@ class SimRecording:
 
 def yaw_deg(t_ns: F64) -> F64:
     t = np.asarray(t_ns, dtype=np.float64) * 1e-9
-    return 40 * np.sin(2 * np.pi * t / 7.0) + 25 * np.sin(2 * np.pi * t / 2.3 + 1.0)
+    out: F64 = 40 * np.sin(2 * np.pi * t / 7.0) + 25 * np.sin(2 * np.pi * t / 2.3 + 1.0)
+    return out
 
 
 def simulate(cfg: SimConfig, rng: np.random.Generator) -> SimRecording:
@@ -90,7 +91,7 @@ def simulate(cfg: SimConfig, rng: np.random.Generator) -> SimRecording:
     for spec in LOG_BLOCKS:
         period = spec.period_ms * 1e6
         phase = rng.uniform(0.5e6, period)
-        t = phase + period * np.arange(int(duration_ns // period) - 1)
+        t: F64 = (phase + period * np.arange(int(duration_ns // period) - 1)).astype(np.float64)
         keep = rng.random(t.size) >= cfg.loss
         t = t[keep]
         tick = stm32_tick(t)

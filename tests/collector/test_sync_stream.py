@@ -71,12 +71,15 @@ def test_engine_uses_the_stream_line_when_image_motion_is_absent() -> None:
     names = {spec.name: spec.variables for spec in LOG_BLOCKS}
     tick_ns = cfg.nominal_tick_ns
     rng = np.random.default_rng(1)
-    events: list[tuple[int, int, object]] = []
+    states: dict[int, tuple[str, int, dict[str, float]]] = {}
+    frames: dict[int, tuple[int, int, int, int]] = {}
+    events: list[tuple[int, int, int]] = []  # (host, kind, key into states / frames)
     for k in range(6000):
         t = 10 * MS * k + 20 * MS
         for spec in LOG_BLOCKS:
             values = dict.fromkeys(names[spec.name], 1.0)
-            events.append((host0 + t, 0, (spec.name, t // tick_ns, values)))
+            states[len(states)] = (spec.name, t // tick_ns, values)
+            events.append((host0 + t, 0, len(states) - 1))
     truth = {}
     for j in range(600):
         t_exp = 100 * MS * j + 50 * MS
@@ -86,14 +89,17 @@ def test_engine_uses_the_stream_line_when_image_motion_is_absent() -> None:
         first = latch - (chunks - 1) * 3_200_000
         tick = latch // tick_ns
         truth[j] = t_exp
-        events.append((host0 + latch + 400_000, 1, (j, tick, host0 + first + 400_000, size)))
-    for host, kind, payload in sorted(events, key=lambda e: (e[0], e[1])):
+        frames[j] = (j, tick, host0 + first + 400_000, size)
+        events.append((host0 + latch + 400_000, 1, j))
+    for host, kind, key in sorted(events, key=lambda e: (e[0], e[1])):
         if kind == 0:
-            name, tick, values = payload  # type: ignore[misc]
-            engine.push_state(name, tick, host, values)
+            name, s_tick, values = states[key]
+            engine.push_state(name, s_tick, host, values)
         else:
-            seq, tick, first, size = payload  # type: ignore[misc]
-            engine.push_frame(seq, tick, host, math.nan, True, first_byte_ns=first, size_bytes=size)
+            seq, f_tick, first, size = frames[key]
+            engine.push_frame(
+                seq, f_tick, host, math.nan, True, first_byte_ns=first, size_bytes=size
+            )
     matches = engine.finish()
     summary = engine.summary()
     assert summary.latency.source is LatencySource.STREAM
