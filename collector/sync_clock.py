@@ -229,6 +229,28 @@ def fit_plausible_line(
     return ClockLine(intercept, slope, line.jitter_ns, line.samples)
 
 
+def envelope_line(tick: I64, host_ns: I64, line: ClockLine, bin_ticks: int = 4) -> ClockLine:
+    """``line`` moved onto the lower envelope of its samples: the median over bins of
+    ``bin_ticks`` of each bin's least-delayed arrival.
+
+    A loaded host delays whole stretches of arrivals; a least-squares line follows the mean
+    delay of its window (a few ms, up to tens under heavy load) and shifts every time placed on
+    it. The fastest arrival of each bin is late by about the transport time only, so a line
+    through the envelope stays put; the anchor and every segment use it alike, so the constant
+    (about half a tick below the centre) cancels.
+    """
+    x = np.asarray(tick, dtype=np.int64)
+    if x.size < 8:
+        return line
+    r = np.asarray(host_ns, dtype=np.float64) - (line.intercept_ns + line.slope_ns * x)
+    key = (x - x.min()) // bin_ticks
+    order = np.lexsort((r, key))
+    first = np.ones(order.size, dtype=np.bool_)
+    first[1:] = key[order][1:] != key[order][:-1]
+    shift = float(np.median(r[order][first]))
+    return ClockLine(line.intercept_ns + shift, line.slope_ns, line.jitter_ns, line.samples)
+
+
 def _plausible(slope_ns: float, nominal_ns: float, max_drift_ppm: float) -> bool:
     return math.isfinite(slope_ns) and abs(slope_ns / nominal_ns - 1.0) * 1e6 <= max_drift_ppm
 

@@ -16,7 +16,7 @@ from collections import deque
 
 import numpy as np
 
-from collector.sync_clock import fit_plausible_line
+from collector.sync_clock import envelope_line, fit_plausible_line
 from collector.sync_segment import SegmentInput, place_segment, window_line
 from collector.sync_types import EpochState, FrameStatus, SyncConfig
 
@@ -52,13 +52,14 @@ class EpochClock:
             if z == 0:
                 close_frames(ep)
                 return
+            host = ep.host[:z] - ep.first_host_ns
             line = fit_plausible_line(
                 ep.tick[:z],
-                ep.host[:z] - ep.first_host_ns,
+                host,
                 nominal_slope_ns=cfg.nominal_tick_ns / cfg.time_scale,
                 max_drift_ppm=cfg.max_drift_ppm,
             )
-            ep.anchor = line.intercept_ns
+            ep.anchor = envelope_line(ep.tick[:z], host, line).intercept_ns
         while True:
             k = ep.next_segment
             lo_tick, hi_tick = k * s, (k + 1) * s

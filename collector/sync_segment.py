@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 from collector.sync_clock import (
     ClockLine,
     _norm_cdf,
+    envelope_line,
     fit_plausible_line,
     placement_stats,
     refine_schedule,
@@ -104,13 +105,14 @@ def window_line(inp: SegmentInput) -> ClockLine:
     nominal = inp.nominal_tick_ns / inp.time_scale
     if inp.tick.size < 8 and inp.previous_line is not None:
         return inp.previous_line
-    return fit_plausible_line(
+    line = fit_plausible_line(
         inp.tick,
         inp.host_ns,
         nominal_slope_ns=nominal,
         max_drift_ppm=inp.max_drift_ppm,
         previous=inp.previous_line,
     )
+    return envelope_line(inp.tick, inp.host_ns, line)
 
 
 def place_segment(inp: SegmentInput) -> SegmentResult:

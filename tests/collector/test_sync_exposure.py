@@ -7,7 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from collector.sync_clock import EpochRule, assign_epochs, fit_plausible_line
+from collector.sync_clock import (
+    ClockLine,
+    EpochRule,
+    assign_epochs,
+    envelope_line,
+    fit_clock_line,
+    fit_plausible_line,
+)
 from collector.sync_epoch import ReadCheck
 from collector.sync_exposure import (
     AeModel,
@@ -106,3 +113,25 @@ def test_a_frame_read_at_once_or_with_a_late_last_chunk_is_flagged() -> None:
     assert check.late(5_000, 3_300.0 * 5_000 + 30 * MS)  # the last chunk read 30 ms late
     assert not check.late(5_000, 3_300.0 * 5_000 + 1 * MS)
     assert not check.late(math.nan, 0.0)  # no size, no opinion
+
+
+def test_the_envelope_line_ignores_a_window_wide_delay() -> None:
+    # a window of arrivals each late by 0..15 ms (the tick quantum) plus, on a loaded host,
+    # 10 ms more for two thirds of them: the LS line moves ~7 ms, the envelope barely
+    rng = np.random.default_rng(2)
+    tick = np.repeat(np.arange(320, dtype=np.int64), 2)
+    quantum = rng.uniform(0, TICK, tick.size)
+    calm = np.rint(tick * TICK + quantum).astype(np.int64)
+    loaded = calm + np.where(rng.random(tick.size) < 2 / 3, 10 * MS, 0)
+    calm_ls = fit_clock_line(tick, calm, nominal_slope_ns=TICK)
+    calm_env = envelope_line(tick, calm, calm_ls)
+    ls = fit_clock_line(tick, loaded, nominal_slope_ns=TICK)
+    env = envelope_line(tick, loaded, ls)
+
+    def at_centre(line: ClockLine) -> float:
+        return line.intercept_ns + line.slope_ns * 160
+
+    ls_moved = abs(at_centre(ls) - at_centre(calm_ls))
+    env_moved = abs(at_centre(env) - at_centre(calm_env))
+    assert ls_moved > 5 * MS
+    assert env_moved < ls_moved / 2
