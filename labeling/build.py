@@ -29,18 +29,21 @@ import numpy as np
 import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
+from numpy.typing import NDArray
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from labeling.atomic import atomic_directory
-from labeling.augment import augment_image, augment_yaw_rate, draw_params
+from labeling.augment import augment_image, augment_yaw_rate, centre_crop, draw_params
 from labeling.config import BuildConfig
 from labeling.dataset_schema import (
     DATA_DIR,
     FRAME_SCHEMA,
     PARTITION_KEY,
+    PIXELS_COLUMN,
     STATES_DIR,
     STATES_SUFFIX,
+    frame_schema,
 )
 from labeling.errors import DatasetError
 from labeling.jpeg import decode_gray, encode_jpeg, jpeg_dimensions
@@ -56,8 +59,14 @@ BATCH_ROWS = 64  # rows per Parquet record batch: ~64 x 3 kB JPEGs in memory per
 # zstd for every column but the JPEGs (already compressed: zstd would cost a third of the
 # Parquet writing for ~9 % of their bytes, and the trainer's reads would pay it again), and no
 # dictionary for them (every image is unique; the writer would hash them all to find out)
-_COMPRESSION = {f.name: ("none" if f.name == "image" else "zstd") for f in FRAME_SCHEMA}
-_DICTIONARY = [f.name for f in FRAME_SCHEMA if f.name != "image"]
+# (the decoded pixels likewise: stored raw, a trainer maps them without a copy)
+_RAW_COLUMNS = frozenset({"image", PIXELS_COLUMN})
+
+
+def _compression(column: str) -> str:
+    return "none" if column in _RAW_COLUMNS else "zstd"
+
+
 _R = TypeVar("_R")
 
 
@@ -185,9 +194,10 @@ def _row(
 class _PartWriters:
     """One Parquet file per split for one acquisition, opened on first use, written in batches."""
 
-    def __init__(self, root: Path, acquisition_id: str) -> None:
+    def __init__(self, root: Path, acquisition_id: str, schema: pa.Schema = FRAME_SCHEMA) -> None:
         self.root = root
         self.acquisition_id = acquisition_id
+        self.schema = schema
         self.writers: dict[str, pq.ParquetWriter] = {}
         self.buffers: dict[str, list[dict[str, Any]]] = {s: [] for s in SPLITS}
 
@@ -205,11 +215,11 @@ class _PartWriters:
             directory.mkdir(parents=True, exist_ok=True)
             self.writers[split] = pq.ParquetWriter(
                 directory / f"{self.acquisition_id}.parquet",
-                FRAME_SCHEMA,
-                compression=_COMPRESSION,
-                use_dictionary=_DICTIONARY,
+                self.schema,
+                compression={f.name: _compression(f.name) for f in self.schema},
+                use_dictionary=[f.name for f in self.schema if f.name not in _RAW_COLUMNS],
             )
-        self.writers[split].write_batch(pa.RecordBatch.from_pylist(rows, schema=FRAME_SCHEMA))
+        self.writers[split].write_batch(pa.RecordBatch.from_pylist(rows, schema=self.schema))
         self.buffers[split] = []
 
     def close(self) -> None:
@@ -217,6 +227,13 @@ class _PartWriters:
             self._flush(split)
         for writer in self.writers.values():
             writer.close()
+
+
+def _centre_pixels(gray: NDArray[np.uint8] | None, side: int) -> bytes | None:
+    """The network input of an original: PULP-Dronet's CenterCrop(side), row-major bytes."""
+    if gray is None or min(gray.shape) < side:
+        return None
+    return np.ascontiguousarray(centre_crop(gray, side)).tobytes()
 
 
 def write_acquisition(
@@ -230,7 +247,8 @@ def write_acquisition(
     ]
     by_seq = {int(f["frame_seq"]): f for f in records}
     log_times = {seq: int(f["host_receive_ns"]) for seq, f in by_seq.items()}
-    parts = _PartWriters(root, labelled.acquisition_id)
+    side = config.augment.crop_size_px if config.output.pixels else None
+    parts = _PartWriters(root, labelled.acquisition_id, frame_schema(side))
     labels: list[tuple[str, float, int, bool]] = []
     seen: set[int] = set()
     aug = config.augment
@@ -238,7 +256,6 @@ def write_acquisition(
         for seq, jpeg in iter_jpegs(labelled.path, log_times):
             if seq in seen:
                 continue
-            seen.add(seq)
             frame = by_seq[seq]
             split = SPLITS[int(frame["split_code"])]
             try:
@@ -251,24 +268,35 @@ def write_acquisition(
                     f"JPEG (more than {MAX_JPEG_SIDE_PX} px a side): the recording is damaged; "
                     "re-record it or remove it from the sessions"
                 )
-            parts.add(split, _row(frame, labelled.characteristics, jpeg, size))
+            augmenting = split == "train" and aug.enabled and aug.copies_per_frame > 0
+            gray: NDArray[np.uint8] | None = None
+            if augmenting or side is not None:
+                with contextlib.suppress(ValueError):
+                    gray = decode_gray(jpeg)
+            row = _row(frame, labelled.characteristics, jpeg, size)
+            if side is not None:
+                pixels = _centre_pixels(gray, side)
+                if pixels is None:
+                    continue  # undecodable, or smaller than the network input: no row
+                row["pixels"] = pixels
+            seen.add(seq)
+            parts.add(split, row)
             labels.append((split, float(frame["yaw_rate"]), int(frame["collision"]), False))
-            if split != "train" or not aug.enabled or aug.copies_per_frame == 0:
-                continue
-            try:
-                gray = decode_gray(jpeg)
-            except ValueError:
+            if not augmenting or gray is None:
                 continue
             for copy in range(1, aug.copies_per_frame + 1):
                 params = draw_params(aug, gray.shape[1], gray.shape[0], rng=rng)
+                copy_image = augment_image(gray, params)
                 row = _row(frame, labelled.characteristics, b"", (params.crop_size_px,) * 2)
                 row |= {
                     "copy_index": copy,
-                    "image": encode_jpeg(augment_image(gray, params), aug.jpeg_quality),
+                    "image": encode_jpeg(copy_image, aug.jpeg_quality),
                     "yaw_rate": augment_yaw_rate(float(frame["yaw_rate"]), params),
                     "augmentation": params.to_json(),
                     "source_frame_seq": seq,
                 }
+                if side is not None:
+                    row["pixels"] = copy_image.tobytes()
                 parts.add(split, row)
                 labels.append((split, row["yaw_rate"], int(frame["collision"]), True))
     finally:

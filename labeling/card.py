@@ -301,8 +301,23 @@ def write_card_and_manifest(
         f"Source: {n_emulated} emulated and {len(outcome.acquisitions) - n_emulated} real "
         "acquisitions (the `emulator` metadata record of each recording says which)."
     )
+    side = config.augment.crop_size_px
+    storage_note = (
+        "Images: `image` holds each frame's JPEG as received (augmented copies re-encoded at "
+        f"quality {config.augment.jpeg_quality}). "
+        + (
+            f"This build also stores the network input decoded (`[output] pixels = true`): "
+            f"`pixels` is {side}x{side} uint8, row-major, PULP-Dronet's CenterCrop of the "
+            "originals and each augmented copy before its JPEG encoding; "
+            "`labeling.load_dataset.iter_training_batches` reads it without decoding."
+            if config.output.pixels
+            else "Built without the optional decoded `pixels` column (`build --pixels` adds "
+            "it, so a trainer reads arrays without decoding JPEGs)."
+        )
+    )
     values = {
         "dataset_name": outcome.out.name,
+        "storage_note": storage_note,
         "tool_version": tool_version(),
         "build_date": manifest["built_at"][:10],
         "n_acquisitions": len(outcome.acquisitions),

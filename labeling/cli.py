@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from labeling.config import BuildConfig, ExportFormat, parse_config
+from labeling.config import BuildConfig, ExportFormat, OutputConfig, parse_config
 from labeling.errors import DatasetError
 
 # The stage modules (pyarrow, cv2, matplotlib) are imported inside the commands, so that
@@ -49,16 +49,28 @@ def build(
         Path | None, typer.Option(help="Data card template (default: data_card.md).")
     ] = None,
     progress: Annotated[bool, typer.Option(help="Show progress bars.")] = True,
+    pixels: Annotated[
+        bool,
+        typer.Option(
+            "--pixels",
+            help="Also store each row's decoded network input (config [output] pixels).",
+        ),
+    ] = False,
 ) -> None:
     """Label, balance, augment and split recorded acquisitions; write Parquet, manifest.json and
     a data card. The dataset appears atomically: on any error nothing is left at --out."""
+    from dataclasses import replace
+
     from labeling.build import build_dataset
     from labeling.summary import print_build_summary
 
+    build_config = load_config(config, seed)
+    if pixels:
+        build_config = replace(build_config, output=OutputConfig(pixels=True))
     outcome = build_dataset(
         sessions,
         out,
-        load_config(config, seed),
+        build_config,
         workers=workers,
         overwrite=overwrite,
         show_progress=progress,

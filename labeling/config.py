@@ -78,6 +78,14 @@ class SplitConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class OutputConfig:
+    # Also store every row's network input decoded: a `pixels` column of crop_size_px^2 uint8
+    # (originals centre-cropped as PULP-Dronet's CenterCrop does, copies as they are). A
+    # trainer then reads arrays without decoding a JPEG, at ~6x the bytes of the JPEG column.
+    pixels: bool = False
+
+
+@dataclass(frozen=True, slots=True)
 class BuildConfig:
     seed: int = 0  # every random choice (balance, split, augmentation) derives from it
     collision: CollisionConfig = field(default_factory=CollisionConfig)
@@ -85,6 +93,7 @@ class BuildConfig:
     balance: BalanceConfig = field(default_factory=BalanceConfig)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     split: SplitConfig = field(default_factory=SplitConfig)
+    output: OutputConfig = field(default_factory=OutputConfig)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (enums as strings, tuples as lists), for the manifest."""
@@ -112,6 +121,7 @@ _SECTIONS: dict[str, type[Any]] = {
     "balance": BalanceConfig,
     "augment": AugmentConfig,
     "split": SplitConfig,
+    "output": OutputConfig,
 }
 
 

@@ -69,5 +69,21 @@ FRAME_SCHEMA: Final = pa.schema(
     metadata={"dronet_collect.schema_version": str(SCHEMA_VERSION)},
 )
 
+# With `[output] pixels = true` (`build --pixels`): the network input decoded, side x side uint8
+# row-major (side = augment.crop_size_px, in the schema metadata): originals centre-cropped,
+# augmented copies as they are. Stored without compression or dictionary: read zero-copy.
+PIXELS_COLUMN: Final = "pixels"
+PIXELS_SIDE_KEY: Final = "dronet_collect.pixels_side_px"
+
+
+def frame_schema(pixels_side_px: int | None = None) -> pa.Schema:
+    """FRAME_SCHEMA, plus the ``pixels`` column when ``pixels_side_px`` is given."""
+    if pixels_side_px is None:
+        return FRAME_SCHEMA
+    field = pa.field(PIXELS_COLUMN, pa.binary(), nullable=False)
+    metadata = {**(FRAME_SCHEMA.metadata or {}), PIXELS_SIDE_KEY.encode(): str(pixels_side_px)}
+    return FRAME_SCHEMA.append(field).with_metadata(metadata)
+
+
 # Columns of states/<acquisition_id>.arrow besides the logged variables ("range.front", ...).
 STATE_KEY_COLUMNS: Final = ("tick", "epoch", "host_receive_ns")

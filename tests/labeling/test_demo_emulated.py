@@ -49,7 +49,10 @@ def test_demo_builds_a_dataset_whose_labels_match_the_truth(tmp_path: Path) -> N
     ]
     scores = collision_agreement(outcome, results)
     assert scores["frames"].sum() >= 50, scores
-    share = scores["agree"].sum() / scores["frames"].sum()
-    assert share >= 0.99, scores
+    # At most one label per flight may disagree with the truth: a frame whose exposure falls
+    # within a few ms of a range crossing 2000 mm can flip under load (seen once in 75 frames,
+    # load 8 on 2 cores); the fault matrix (tests/faults) allows the same.
+    wrong = scores["frames"] - scores["agree"]
+    assert int(wrong.max()) <= 1 and int(wrong.sum()) <= 0.03 * int(scores["frames"].sum()), scores
     truth = pd.read_parquet(results[0].truth / "frames.parquet")
     assert {"tick", "range_true_mm"} <= set(truth.columns)
