@@ -10,15 +10,19 @@ flights of bench_build_scale.py, each replicated 4 times under new ids) and its
 - baseline, PULP-Dronet (``utility.DronetDatasetV3``, read from pulp-platform/pulp-dronet, not
   copied): per acquisition folder ``pd.read_csv(labels_partitioned.csv)``, then per image
   ``open(path, 'rb')`` + ``PIL.Image.open`` + ``.load()``, then ``np.asarray`` and the crop;
-- ours: ``pyarrow.parquet.ParquetFile.iter_batches(columns=["image"])`` over
-  ``data/split=*/*.parquet`` and ``cv2.imdecode(..., IMREAD_GRAYSCALE)`` per image, then the crop.
+- ours, JPEG column: ``labeling.load_dataset.iter_training_batches`` over
+  ``data/split=*/*.parquet`` (record batches of 256 rows, ``cv2.imdecode(..., IMREAD_GRAYSCALE)``
+  per image, then the crop, on ``threads`` threads);
+- ours, pixels column: the same reader on the same rows built with ``build --pixels`` (the
+  decoded 200x200 network input stored raw): one (n, 200, 200) view per record batch, no decode.
 
-Single-threaded (a plain loop, as one ``DataLoader`` worker runs it), with 2 decoding threads
-on each side (cv2 and Pillow both release the GIL while decoding), and PULP-Dronet with 2
-worker processes (its ``DataLoader(num_workers=2)``: arrays pickled back to the parent) against
-our 2 threads. Each variant: one warm-up pass (page cache), then the best of 3 passes.
+Rows: one thread each (a plain loop, as one ``DataLoader`` worker runs it); 2 threads each (cv2
+and Pillow both release the GIL while decoding); and, with unequal parallelism said so, our one
+thread against PULP-Dronet with 2 worker processes (its ``DataLoader(num_workers=2)``: arrays
+pickled back to the parent). Each variant: one warm-up pass (page cache), then the best of 3.
+The pixels rows read ~6x the bytes of the JPEG rows (see the sizes printed).
 
-    .venv/bin/python benchmarks/bench_trainer_read.py [--dataset DIR --pulp DIR]
+    .venv/bin/python benchmarks/bench_trainer_read.py [--quick] [--dataset D --pixels P --pulp E]
 """
 
 from __future__ import annotations
@@ -28,17 +32,18 @@ import os
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
 from pathlib import Path
 
 import cv2
 import numpy as np
 import pandas as pd
-import pyarrow.parquet as pq
 from _flights import CACHE, DRONET, write_result
 from bench_build_scale import replicate, seed_recordings
 from PIL import Image
+
+from labeling.load_dataset import iter_training_batches
 
 TARGET_X = 3.0
 CROP = 200
@@ -75,36 +80,31 @@ def read_pulp(root: Path, pool: Executor | None) -> int:
 
 
 # ------------------------------------------------------------------------------ our Parquet
-def cv2_decode(jpeg: bytes) -> np.ndarray:
-    image = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE)
-    return center_crop(image)
-
-
-def parquet_jpegs(dataset: Path) -> Iterator[list[bytes]]:
-    for path in sorted((dataset / "data").glob("split=*/*.parquet")):
-        for batch in pq.ParquetFile(path).iter_batches(batch_size=256, columns=["image"]):
-            yield batch.column(0).to_pylist()
-
-
-def read_parquet(dataset: Path, pool: ThreadPoolExecutor | None) -> int:
+def read_parquet(dataset: Path, threads: int) -> int:
+    """Every row's network input through the product's reader (pixels column when stored)."""
     n = 0
-    for jpegs in parquet_jpegs(dataset):
-        arrays = pool.map(cv2_decode, jpegs) if pool else map(cv2_decode, jpegs)
-        n += sum(1 for a in arrays if a.shape == (CROP, CROP))
+    for batch in iter_training_batches(dataset, threads=threads, batch_rows=256):
+        assert batch.images.shape[1:] == (CROP, CROP)
+        n += len(batch.images)
     return n
 
 
-def cached_dataset() -> tuple[Path, Path]:
-    """Build and export 36 replicated acquisitions once (real `build` and `export`)."""
-    dataset, pulp = READ_DIR / "dataset", READ_DIR / "pulp-dronet"
-    if not (dataset / "manifest.json").is_file():
-        sessions, _ = replicate(seed_recordings(), N_ACQUISITIONS)
-        run = [DRONET, "build", str(sessions), "--out", str(dataset), "--overwrite"]
-        subprocess.run([*run, "--no-progress"], check=True, stdout=subprocess.DEVNULL)
+def cached_dataset() -> tuple[Path, Path, Path]:
+    """Build (with and without --pixels) and export 36 replicated acquisitions once."""
+    dataset, pixels, pulp = READ_DIR / "dataset", READ_DIR / "dataset-pixels", READ_DIR / "pulp"
+    for out, extra in ((dataset, []), (pixels, ["--pixels"])):
+        if not (out / "manifest.json").is_file():
+            sessions, _ = replicate(seed_recordings(), N_ACQUISITIONS)
+            run = [DRONET, "build", str(sessions), "--out", str(out), "--overwrite", *extra]
+            subprocess.run([*run, "--no-progress"], check=True, stdout=subprocess.DEVNULL)
     if not (pulp / "acquisitions.csv").is_file():
         run = [DRONET, "export", str(dataset), "--out", str(pulp), "--overwrite"]
         subprocess.run(run, check=True, stdout=subprocess.DEVNULL)
-    return dataset, pulp
+    return dataset, pixels, pulp
+
+
+def size_mb(root: Path, pattern: str) -> float:
+    return sum(p.stat().st_size for p in root.glob(pattern)) / 1e6
 
 
 def best_rate(read: Callable[[], int], repeats: int = 3) -> tuple[float, int]:
@@ -120,41 +120,52 @@ def best_rate(read: Callable[[], int], repeats: int = 3) -> tuple[float, int]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dataset", type=Path, help="a built dataset (default: made once)")
-    parser.add_argument("--pulp", type=Path, help="its PULP-Dronet export")
+    parser.add_argument("--pixels", type=Path, help="the same built with --pixels")
+    parser.add_argument("--pulp", type=Path, help="the PULP-Dronet export of --dataset")
     parser.add_argument("--quick", action="store_true", help="one pass each, no results file")
     args = parser.parse_args()
-    if args.dataset is None or args.pulp is None:
-        args.dataset, args.pulp = cached_dataset()
+    if args.dataset and args.pixels and args.pulp:
+        dataset, pixels, pulp = args.dataset, args.pixels, args.pulp
+    else:
+        dataset, pixels, pulp = cached_dataset()
     cv2.setNumThreads(1)
     repeats = 1 if args.quick else 3
     rows = []
-    variants: list[tuple[str, Callable[[], Executor | None], Callable[[], Executor | None]]] = [
-        ("1 thread each", lambda: None, lambda: None),
-        ("2 threads each", lambda: ThreadPoolExecutor(2), lambda: ThreadPoolExecutor(2)),
+    # (row label, ours: dataset + threads, PULP-Dronet: pool factory)
+    variants: list[tuple[str, Path, int, Callable[[], Executor | None]]] = [
+        ("1 thread each, ours JPEG column", dataset, 1, lambda: None),
+        ("1 thread each, ours pixels column", pixels, 1, lambda: None),
+        ("2 threads each, ours JPEG column", dataset, 2, lambda: ThreadPoolExecutor(2)),
         (
-            "ours 2 threads, PULP-Dronet 2 processes (DataLoader num_workers=2)",
-            lambda: ThreadPoolExecutor(2),
+            "UNEQUAL: ours pixels 1 thread vs PULP-Dronet 2 processes (DataLoader num_workers=2)",
+            pixels,
+            1,
             lambda: ProcessPoolExecutor(2),
         ),
     ]
-    for label, make_ours, make_pulp in variants:
-        pulp_pool, ours_pool = make_pulp(), make_ours()
-        pulp_fps, n_pulp = best_rate(lambda p=pulp_pool: read_pulp(args.pulp, p), repeats)
-        ours_fps, n_ours = best_rate(lambda p=ours_pool: read_parquet(args.dataset, p), repeats)
-        for pool in (pulp_pool, ours_pool):
-            if pool is not None:
-                pool.shutdown()
+    for label, ours_dataset, threads, make_pulp in variants:
+        pulp_pool = make_pulp()
+        pulp_fps, n_pulp = best_rate(lambda p=pulp_pool: read_pulp(pulp, p), repeats)
+        ours_fps, n_ours = best_rate(lambda d=ours_dataset, t=threads: read_parquet(d, t), repeats)
+        if pulp_pool is not None:
+            pulp_pool.shutdown()
         if n_pulp != n_ours:
             raise SystemExit(f"image counts differ: PULP-Dronet {n_pulp}, Parquet {n_ours}")
         rows.append((label, pulp_fps, ours_fps))
-    n_files = len(list((args.dataset / "data").glob("split=*/*.parquet")))
+    n_files = len(list((dataset / "data").glob("split=*/*.parquet")))
     print(
         f"## Trainer read: {n_ours:,} images (originals 324x244 and augmented 200x200) to "
         f"200x200 uint8 arrays; {n_files} Parquet files vs {n_pulp:,} JPEG files"
     )
     print()
     print(
-        "| decoding | ours: Parquet + cv2.imdecode | PULP-Dronet: PIL per file (baseline) "
+        f"Bytes read: PULP-Dronet JPEG files {size_mb(pulp, '*/images/*'):,.0f} MB; our Parquet "
+        f"{size_mb(dataset, 'data/*/*.parquet'):,.0f} MB (JPEG column), "
+        f"{size_mb(pixels, 'data/*/*.parquet'):,.0f} MB (with the pixels column)."
+    )
+    print()
+    print(
+        "| reading | ours (labeling.load_dataset) | PULP-Dronet: PIL per file (baseline) "
         "| ratio | target |"
     )
     print("|---|---:|---:|---:|---:|")

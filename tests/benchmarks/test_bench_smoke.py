@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from labeling.build import build_dataset
-from labeling.config import BuildConfig
+from labeling.config import BuildConfig, OutputConfig
 from labeling.pulp_dronet import export_pulp_dronet
 from tests.fixtures.mcap_factory import write_session
 
@@ -20,11 +20,14 @@ SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_trainer_rea
 @pytest.mark.slow
 def test_trainer_read_reads_the_same_images_from_both_layouts(tmp_path: Path) -> None:
     write_session(tmp_path / "sessions", 2, n_frames=40)
-    dataset, pulp = tmp_path / "dataset", tmp_path / "pulp"
+    dataset, pixels, pulp = tmp_path / "dataset", tmp_path / "pixels", tmp_path / "pulp"
     build_dataset(tmp_path / "sessions", dataset, BuildConfig(), workers=1, show_progress=False)
+    with_pixels = BuildConfig(output=OutputConfig(pixels=True))
+    build_dataset(tmp_path / "sessions", pixels, with_pixels, workers=1, show_progress=False)
     n_images = export_pulp_dronet(dataset, pulp).n_images
+    args = ["--quick", "--dataset", str(dataset), "--pixels", str(pixels), "--pulp", str(pulp)]
     proc = subprocess.run(
-        [sys.executable, str(SCRIPT), "--quick", "--dataset", str(dataset), "--pulp", str(pulp)],
+        [sys.executable, str(SCRIPT), *args],
         capture_output=True,
         text=True,
         check=False,
@@ -32,6 +35,6 @@ def test_trainer_read_reads_the_same_images_from_both_layouts(tmp_path: Path) ->
     )
     assert proc.returncode == 0, proc.stderr
     assert f"Trainer read: {n_images:,} images" in proc.stdout
-    assert proc.stdout.count("frames/s") == 6  # 3 variants x (ours, baseline)
+    assert proc.stdout.count("frames/s") == 8  # 4 variants x (ours, baseline)
     manifest = json.loads((dataset / "manifest.json").read_text())
     assert n_images == sum(int(c["total"]) for c in manifest["counts"].values())
