@@ -1,7 +1,8 @@
 """Crashes: ``kill -9`` of the recorder at random moments, and of the emulator mid-flight.
 
-* Recorder: one emulator (time-scale 1) serves KILLS recorders one after the other; each is
-  killed with SIGKILL at a random moment (seed printed, reproducible); ``recover`` of its
+* Recorder: LANES emulators (time-scale 1) side by side, each serving its share of KILLS
+  recorders one after the other; each is killed with SIGKILL at a random moment (seed printed,
+  reproducible); ``recover`` of its
   ``.mcap.part`` must keep every frame and every log sample the emulator sent to it more than
   2 s before the kill.
 * Emulator: killed with SIGKILL mid-flight and restarted on the same ports. The recorder keeps
@@ -18,6 +19,7 @@ import socket
 import subprocess
 import time
 from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -43,7 +45,10 @@ from tests.collector.test_record_emulated import (
     _truth_sample_keys,
 )
 
-KILLS = 4  # real SIGKILLs per run (the issue's 10 would take ~1 min more of CI; see reliability.md)
+KILLS = 10  # real SIGKILLs per run (issue 8), on LANES emulators at once
+LANES = 2  # each emulator serves KILLS // LANES recorders one after the other
+KILL_AFTER_S = (2.8, 4.8)  # a kill this long after the .part appeared (0.8-2.8 s of old frames)
+MIN_OLD_FRAMES = 2  # per kill, frames sent > 2 s before it (not vacuous); 10 fps
 LOSS_BOUND_NS = 2_000_000_000
 SLACK_NS = 200_000_000  # truth time counts from the reset pulse, boot_ms after process start
 
@@ -91,58 +96,79 @@ def _lost_old_frames(
     return len(window), sum(missing.values()), 0
 
 
-@pytest.mark.slow
-def test_kill_9_of_the_recorder_at_random_moments_loses_at_most_2_s(tmp_path: Path) -> None:
-    seed = int(np.random.SeedSequence().entropy % 2**32)
-    moments = np.random.default_rng(seed).uniform(3.5, 6.0, KILLS).round(2).tolist()
-    print(f"kill -9 moments (s after the .part appeared): {moments} (seed {seed})")
-    emulator = start_emulator(tmp_path, "--seed", "9")
-    kills: list[tuple[Path, int, int]] = []  # (part, killed wall ns, first sample wall ns)
+def _kill_lane(
+    root: Path, lane: int, moments: list[float]
+) -> list[tuple[int, Path, int, Emulator]]:
+    """One emulator; one recorder per moment, each SIGKILLed that long after its .part appeared."""
+    emulator = start_emulator(root / f"lane{lane}", "--seed", str(9 + lane))
+    kills: list[tuple[int, Path, int, Emulator]] = []  # (index, part, killed wall ns, emulator)
     try:
-        for i, after_s in enumerate(moments):
-            recorder = start_recorder(emulator, tmp_path / "sessions", "--name", f"k{i}")
-            part = tmp_path / "sessions" / f"k{i}.mcap.part"
+        for j, after_s in enumerate(moments):
+            i = lane + LANES * j
+            recorder = start_recorder(emulator, root / "sessions", "--name", f"k{i}")
+            part = root / "sessions" / f"k{i}.mcap.part"
             try:
                 wait_until_recording(recorder, part)
-                started_ns = time.time_ns()
                 time.sleep(after_s)
                 recorder.send_signal(signal.SIGKILL)
-                kills.append((part, time.time_ns(), started_ns))
+                kills.append((i, part, time.time_ns(), emulator))
                 recorder.wait(30)
             finally:
                 _stop_all(recorder)
         assert emulator.stop() == 0, emulator.log_tail()
     finally:
         _stop_all(emulator.proc)
+    return kills
+
+
+def _check_kill(
+    root: Path, i: int, part: Path, killed_ns: int, emulator: Emulator
+) -> tuple[int, int, int]:
+    """(frames sent > 2 s before the kill, of which missing, images recovered); asserts."""
+    assert part.exists() and not part.with_suffix("").exists()
+    out = root / f"recovered-{i}.mcap"
+    proc = _recover(part, out)
+    assert proc.returncode in (0, 3), proc.stdout + proc.stderr
     frames = pd.read_parquet(emulator.truth / "frames.parquet")
     samples = pd.read_parquet(emulator.truth / "samples.parquet")
-    rows = []
-    for i, (part, killed_ns, _started_ns) in enumerate(kills):
-        assert part.exists() and not part.with_suffix("").exists()
-        out = tmp_path / f"recovered-{i}.mcap"
-        proc = _recover(part, out)
-        assert proc.returncode in (0, 3), proc.stdout + proc.stderr
-        sent_old, missing, _ = _lost_old_frames(frames, out, killed_ns, emulator)
-        assert sent_old >= 5, (seed, i, moments[i])  # not vacuous
-        assert missing == 0, (seed, i, moments[i], sent_old)
-        horizon_ns = killed_ns - emulator.started_wall_ns - LOSS_BOUND_NS - SLACK_NS
-        messages = _messages(out)
-        for spec in LOG_BLOCKS:
-            got = _sample_keys(messages, spec.name)
-            rows_of_block = samples[samples[BLOCK_KEY[spec.name]].notna()]
-            keys = _keys_of(rows_of_block, spec.name)
-            # this recorder's samples: from the first one it wrote up to the horizon
-            first_ns = rows_of_block["true_ns"][[k in got for k in keys]].min()
-            window = rows_of_block[
-                (rows_of_block["true_ns"] >= first_ns) & (rows_of_block["true_ns"] < horizon_ns)
-            ]
-            truth = _truth_sample_keys(window, spec.name)
-            assert sum(truth.values()) > 0, (seed, i, spec.name)
-            assert _coverage(truth, got) == 1.0, (seed, i, spec.name)
-        rows.append((i, moments[i], sent_old, missing, len(messages[topics.CAMERA_IMAGE])))
+    sent_old, missing, _ = _lost_old_frames(frames, out, killed_ns, emulator)
+    assert sent_old >= MIN_OLD_FRAMES, (i, sent_old)  # not vacuous
+    assert missing == 0, (i, sent_old, missing)
+    horizon_ns = killed_ns - emulator.started_wall_ns - LOSS_BOUND_NS - SLACK_NS
+    messages = _messages(out)
+    for spec in LOG_BLOCKS:
+        got = _sample_keys(messages, spec.name)
+        rows_of_block = samples[samples[BLOCK_KEY[spec.name]].notna()]
+        keys = _keys_of(rows_of_block, spec.name)
+        # this recorder's samples: from the first one it wrote up to the horizon
+        first_ns = rows_of_block["true_ns"][[k in got for k in keys]].min()
+        window = rows_of_block[
+            (rows_of_block["true_ns"] >= first_ns) & (rows_of_block["true_ns"] < horizon_ns)
+        ]
+        truth = _truth_sample_keys(window, spec.name)
+        assert sum(truth.values()) > 0, (i, spec.name)
+        assert _coverage(truth, got) == 1.0, (i, spec.name)
+    return sent_old, missing, len(messages[topics.CAMERA_IMAGE])
+
+
+@pytest.mark.slow
+def test_kill_9_of_the_recorder_at_random_moments_loses_at_most_2_s(tmp_path: Path) -> None:
+    """KILLS recorders, LANES emulators at a time (~40 s wall): each recorder start costs ~1.5 s
+    (imports; the cflib connect to the emulator takes ~50 ms), so lanes run side by side."""
+    seed = int(np.random.SeedSequence().entropy % 2**32)
+    moments = np.random.default_rng(seed).uniform(*KILL_AFTER_S, KILLS).round(2).tolist()
+    print(f"kill -9 moments (s after the .part appeared): {moments} (seed {seed})")
+    with ThreadPoolExecutor(LANES) as pool:
+        lanes = pool.map(
+            lambda lane: _kill_lane(tmp_path, lane, moments[lane::LANES]), range(LANES)
+        )
+        kills = sorted(k for lane in lanes for k in lane)
+        assert len(kills) == KILLS
+        rows = list(pool.map(lambda k: (k[0], *_check_kill(tmp_path, *k)), kills))
     print("kill  at_s  frames_sent>2s_before  missing  images_recovered")
-    for row in rows:
-        print("  ".join(str(v) for v in row))
+    for i, sent_old, missing, images in rows:
+        print(f"{i}  {moments[i]}  {sent_old}  {missing}  {images}")
+    assert sum(r[1] for r in rows) >= KILLS * 5, rows
 
 
 def _free_port(kind: int) -> int:
