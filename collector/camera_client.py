@@ -5,6 +5,9 @@ keeps the learned JPEG header, the frame sequence and the tick history across co
 A peer close, a socket error, or ``stall_timeout_s`` without a byte (the pulp-dronet receiver
 died silently on both, aideck-stream.md §4 row 6) ends the connection: the frame in progress is
 reported truncated and the client reconnects with exponential backoff until ``close()``.
+
+Decoder anomalies that come with no frame to carry them (a lost footer, bytes without any
+header) are reported here, one ``/collector/log`` warning per counted event.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import time
 from collections.abc import Callable
 from urllib.parse import urlsplit
 
-from collector.camera_stream import DecodedFrame, StreamDecoder
+from collector.camera_stream import DecodedFrame, DecoderCounters, StreamDecoder
 from collector.errors import RecordingError
 
 RECV_BYTES = 65536
@@ -62,6 +65,7 @@ class CameraClient:
         self._thread: threading.Thread | None = None
         self.connects = 0
         self.losses = 0
+        self._reported = DecoderCounters()
 
     def connect(self, cancel: threading.Event | None = None) -> None:
         """Connect within the timeout (retrying refusals), or raise RecordingError."""
@@ -144,4 +148,23 @@ class CameraClient:
             last_byte_s = time.monotonic()
             for frame in self.decoder.feed(data, time.time_ns()):
                 self._on_frame(frame)
+            self._report_counters()
         return "stopped"
+
+    def _report_counters(self) -> None:
+        now, before = self.decoder.counters, self._reported
+        if now.no_footer == before.no_footer and now.no_header == before.no_header:
+            return
+        self._reported = now
+        for n in range(before.no_footer + 1, now.no_footer + 1):
+            self._on_event(
+                "warning", f"footer: a frame without FF D9 (NINA lost the write), rebuilt ({n})"
+            )
+        if now.no_header > before.no_header:
+            dropped = now.discarded_bytes - before.discarded_bytes
+            self._on_event(
+                "warning",
+                f"anomaly: {dropped} bytes without a JPEG header discarded ({now.no_header} so "
+                "far): not a pulp-dronet stream, or the NINA restarted without its GAP8 "
+                "(restart the AI-deck)",
+            )

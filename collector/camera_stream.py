@@ -22,6 +22,15 @@ bytes the GAP8 encoded, never re-encoded.
 All bytes are kept in one carry-over buffer across ``feed`` calls, so a marker split between two
 ``recv`` results is found like any other (the pulp-dronet receiver searched each ``recv(512)``
 on its own and merged frames when ``FF``|``D8`` straddled a read).
+
+Every frame's entropy data is walked with the header's Huffman tables (~5 ms a frame): OpenCV
+"decodes" a truncated scan (an overflowed encoder buffer, §3b), a fragment or two merged frames
+without a word. A truncated frame whose tick made a gap or a new epoch does not teach the tick
+history (its trailer may be entropy bytes: a GAP8 reset mid-frame). A body with no ``FF D9``
+(a lost footer write) is rebuilt all the same and counted (``no_footer``). A body that grows to
+RUNAWAY_FACTOR typical frames (at least MIN_RUNAWAY_BYTES) without a header means the headers
+are gone (a NINA restarted without its GAP8 sends a wrong one): its bytes are discarded and
+counted (``no_header``), then the search goes on.
 """
 
 from __future__ import annotations
@@ -45,6 +54,8 @@ _HEADER_MARKERS = frozenset({0xDB, 0xC4, 0xC0, 0xC1, 0xC2, 0xDA, 0xDD, 0xFE, *ra
 _MARKER_IN_ENTROPY = re.compile(rb"\xff[^\x00]")  # stuffing: entropy FF is always FF 00
 _SOF_MARKERS = frozenset({0xC0, 0xC1, 0xC2})
 _GAP_FACTOR = 1.5  # a tick step this many typical steps or more counts as a gap
+RUNAWAY_FACTOR = 12  # a body this many typical frames long has lost its delimiters
+MIN_RUNAWAY_BYTES = 64 * 1024
 
 
 class FrameStatus(StrEnum):
@@ -109,6 +120,8 @@ class DecoderCounters:
     discarded_bytes: int = 0  # bytes dropped while resynchronising
     order_a: int = 0
     order_b: int = 0
+    no_footer: int = 0  # bodies without FF D9 (NINA lost the footer write), rebuilt
+    no_header: int = 0  # runs of RUNAWAY_FACTOR frames' bytes without a header, discarded
 
     @property
     def anomalies(self) -> int:
@@ -120,6 +133,8 @@ class DecoderCounters:
             + self.gaps
             + self.extra_footers
             + self.merged
+            + self.no_footer
+            + self.no_header
         )
 
 
@@ -129,6 +144,8 @@ def jpeg_decodes(jpeg: bytes, width: int, height: int) -> bool:
     return image is not None and image.shape[:2] == (height, width)
 
 
+# last tick, typical step, epoch, gaps, missing frames, epochs, typical size
+_TickHistory = tuple[int | None, float | None, int, int, int, int, float | None]
 _NEED_MORE = -1
 _INVALID = -2
 
@@ -300,22 +317,16 @@ class StreamDecoder:
             return [self._make(-1, FrameStatus.UNDECODABLE, b"", host_ns, None, headerless)]
         order, entropy, trailer = self._split_body(body)
         (tick,) = struct.unpack("<Q", trailer)
-        gaps_before = self._counts.values["gaps"]
-        learning = self._typical_step is None or self._typical_size is None
+        history = self._tick_history()
         status = self._tick_status(tick)
+        distrust = self._epoch != history[2] or self._counts.values["gaps"] != history[3]
         jpeg = self._header.data + entropy + JPEG_EOI
-        scan = ScanResult.UNSUPPORTED
-        after_gap = self._counts.values["gaps"] > gaps_before
         typical_size = self._typical_size
-        oversized = typical_size is not None and len(entropy) >= _GAP_FACTOR * typical_size
-        suspect = headerless or after_gap or learning or oversized
-        if suspect and _MARKER_IN_ENTROPY.search(entropy) is None:
-            # OpenCV "decodes" a fragment (a connection that began mid-frame) or two merged
-            # frames (NINA dropped a 4-B final chunk with its footer and header: a tick gap
-            # and about twice the bytes) without telling: walk the Huffman codes of those
-            # (~4 ms a frame, so not of every frame). While the frame period and size are
-            # still being learnt (the first frames of an epoch) every frame is walked: a
-            # merge there would otherwise teach a doubled period and hide later ones.
+        scan = ScanResult.UNSUPPORTED
+        if _MARKER_IN_ENTROPY.search(entropy) is None:
+            # OpenCV "decodes" a truncated scan, a fragment (a connection that began mid-frame)
+            # or two merged frames (NINA dropped a 4-B final chunk with its footer and header)
+            # without telling: walk the Huffman codes of every frame
             scan = scan_entropy(self._header.data, entropy)
             if scan is ScanResult.EXTRA:
                 self._counts.add("merged")
@@ -326,11 +337,35 @@ class StreamDecoder:
             and self._validate(jpeg, self._header.width, self._header.height)
         ):
             status = FrameStatus.UNDECODABLE
-        if status is FrameStatus.OK and not (after_gap or headerless):
+        after_gap = self._counts.values["gaps"] > history[3]
+        if status is FrameStatus.TRUNCATED and distrust:
+            # a truncated frame's trailer may be entropy bytes (a GAP8 reset mid-frame): its
+            # tick must not open a gap or an epoch for the frames after it
+            self._restore_tick_history(history)
+            tick = -1
+        elif status is FrameStatus.OK and not (after_gap or headerless):
             size = len(entropy)
             self._typical_size = size if typical_size is None else 0.8 * typical_size + 0.2 * size
         self._counts.add(status.value)
         return [self._make(tick, status, jpeg, host_ns, order, headerless, first_ns)]
+
+    def _tick_history(self) -> _TickHistory:
+        v = self._counts.values
+        return (
+            self._last_tick,
+            self._typical_step,
+            self._epoch,
+            v["gaps"],
+            v["missing_frames"],
+            v["epochs"],
+            self._typical_size,
+        )
+
+    def _restore_tick_history(self, history: _TickHistory) -> None:
+        self._last_tick, self._typical_step, self._epoch = history[:3]
+        v = self._counts.values
+        v["gaps"], v["missing_frames"], v["epochs"] = history[3:6]
+        self._typical_size = history[6]
 
     def _split_body(self, body: bytes) -> tuple[NinaOrder | None, bytes, bytes]:
         """``(order, entropy, tick trailer)`` of one body, the footer cut out."""
@@ -351,6 +386,8 @@ class StreamDecoder:
         if order is not None:
             self.nina_order = order
             self._counts.add("order_a" if order is NinaOrder.A else "order_b")
+        else:
+            self._counts.add("no_footer")
         return order, entropy, trailer
 
     def _tick_status(self, tick: int) -> FrameStatus:
@@ -399,10 +436,15 @@ class StreamDecoder:
         return self._feeds[-1][1]
 
     def _guard_runaway_body(self) -> None:
-        """No header for MAX_BODY_BYTES: not this protocol, or a lost delimiter. Resync."""
-        if len(self._buf) - self._body_start <= MAX_BODY_BYTES:
+        """No header for RUNAWAY_FACTOR typical frames (or MAX_BODY_BYTES before a frame size
+        is known): not this protocol, or the headers are gone. Discard and go on."""
+        limit = MAX_BODY_BYTES
+        if self._typical_size is not None:
+            limit = min(limit, max(MIN_RUNAWAY_BYTES, int(RUNAWAY_FACTOR * self._typical_size)))
+        if len(self._buf) - self._body_start <= limit:
             return
         keep_from = len(self._buf) - 1
+        self._counts.add("no_header")
         self._counts.add("discarded_bytes", keep_from - self._body_start)
         self._in_body = False
         self._pending = None

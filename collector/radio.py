@@ -10,6 +10,11 @@ detected within ~0.1 s thanks to the 10 Hz pings) or ``stall_timeout_s`` without
 count as a loss; it then closes the link and reconnects with exponential backoff. Every link is
 closed with ``close_link`` (cflib's ping thread is not a daemon: a forgotten link keeps the
 process alive).
+
+cflib drops a LOGDATA packet it cannot decode (shorter than its block, or of a block it does not
+know) with a log record only, which this module silences; so a raw LOGDATA callback checks each
+packet against the started blocks first (:func:`check_log_packet`): every bad packet counts in
+``bad_packets`` and, for the first BAD_PACKET_LINES (then every 100th), an ``anomaly:`` line.
 """
 
 from __future__ import annotations
@@ -24,7 +29,8 @@ from typing import Any
 
 import cflib.crtp
 from cflib.crazyflie import Crazyflie
-from cflib.crazyflie.log import LogConfig
+from cflib.crazyflie.log import CHAN_LOGDATA, LogConfig, LogTocElement
+from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
 
 from collector.errors import RecordingError
 from schemas.wire import LogBlockSpec
@@ -32,6 +38,9 @@ from schemas.wire import LogBlockSpec
 BACKOFF_START_S = 0.2
 BACKOFF_MAX_S = 2.0
 HANDSHAKE_STALL_S = 3.0  # no packet for this long during the TOC download: start over
+ZERO_TICK_WARN_S = 3.0  # log ticks all 0 this long: the GPIO sync has not happened
+BAD_PACKET_LINES = 50  # bad log packets reported one by one; after that every 100th
+LOGDATA_HEADER_BYTES = 4  # block id + 24-bit tick
 _CAUSE = re.compile(r"Exception:\s*(.+)")
 _drivers_ready = threading.Lock()
 
@@ -53,6 +62,27 @@ class RadioSample:
 
 
 EventSink = Callable[[str, str], None]  # (level "info"/"warning"/"error", text)
+
+
+def check_log_packet(data: bytes, blocks: Mapping[int, tuple[str, int]]) -> str | None:
+    """Why cflib could not decode this LOGDATA payload, or None when it can.
+
+    ``blocks`` maps a started block id to (name, payload bytes). A payload longer than its block
+    decodes (cflib ignores the tail), so only short packets and unknown ids are bad.
+    """
+    if len(data) < LOGDATA_HEADER_BYTES:
+        return f"of {len(data)} B, shorter than its {LOGDATA_HEADER_BYTES}-B header"
+    known = blocks.get(data[0])
+    if known is None:
+        return f"for unknown block id {data[0]!r} ({len(data)} B)"
+    name, size = known
+    if len(data) - LOGDATA_HEADER_BYTES < size:
+        return f"of block {name!r} cut short: {len(data) - LOGDATA_HEADER_BYTES} of {size} B"
+    return None
+
+
+def _payload_bytes(config: LogConfig) -> int:
+    return sum(LogTocElement.get_size_from_id(var.fetch_as) for var in config.variables)
 
 
 def _init_drivers() -> None:
@@ -144,6 +174,10 @@ class RadioClient:
         self.connects = 0
         self.losses = 0
         self.samples = 0
+        self.bad_packets = 0  # LOGDATA packets cflib cannot decode (see check_log_packet)
+        self._block_sizes: dict[int, tuple[str, int]] = {}
+        self._zero_tick_since_s: float | None = None
+        self._zero_tick_warned = False
 
     # ------------------------------------------------------------------------------ lifetime
     def connect(self, cancel: threading.Event | None = None) -> None:
@@ -205,15 +239,46 @@ class RadioClient:
             configs.append(config)
         self._last_packet_s = time.monotonic()
         self._link = link
+        self._block_sizes = {c.id: (c.name, _payload_bytes(c)) for c in configs}
+        link.cf.add_port_callback(CRTPPort.LOGGING, self._raw_log_packet)
         for config in configs:
             config.start()
         self.connects += 1
         names = ", ".join(f"{s.name}@{1000 // s.period_ms} Hz" for s in self.blocks)
         self._on_event("info", f"connect: radio {self.uri} logging {names}")
 
+    def _raw_log_packet(self, packet: CRTPPacket) -> None:
+        """Every LOGGING packet, before or after cflib's own decoder (cflib's thread)."""
+        if packet.channel != CHAN_LOGDATA:
+            return
+        why = check_log_packet(bytes(packet.data), self._block_sizes)
+        if why is None:
+            return
+        self.bad_packets += 1
+        n = self.bad_packets
+        if n <= BAD_PACKET_LINES or n % 100 == 0:
+            self._on_event("warning", f"anomaly: log packet {why}, lost ({n} so far)")
+
+    def _watch_zero_ticks(self, tick: int, now_s: float) -> None:
+        """The firmware logs tick 0 until the GAP8 answered its reset pulse: say so once."""
+        if tick != 0:
+            self._zero_tick_since_s, self._zero_tick_warned = None, False
+            return
+        if self._zero_tick_since_s is None:
+            self._zero_tick_since_s = now_s
+        elif not self._zero_tick_warned and now_s - self._zero_tick_since_s > ZERO_TICK_WARN_S:
+            self._zero_tick_warned = True
+            self._on_event(
+                "warning",
+                f"sync: every STM32 log tick has been 0 for {ZERO_TICK_WARN_S:g} s: the AI-deck "
+                "GPIO sync has not happened (the GAP8 is not running or missed the reset pulse; "
+                "restart the AI-deck, then the Crazyflie)",
+            )
+
     def _received(self, timestamp: int, data: dict[str, Any], config: LogConfig) -> None:
-        self._last_packet_s = time.monotonic()
+        now = self._last_packet_s = time.monotonic()
         self.samples += 1
+        self._watch_zero_ticks(int(timestamp), now)
         self._on_sample(RadioSample(config.name, int(timestamp), data, time.time_ns()))
 
     def _supervise(self) -> None:

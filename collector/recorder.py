@@ -426,6 +426,7 @@ def _run(
         "radio_samples": str(session.samples),
         "radio_connects": str(radio.connects),
         "radio_losses": str(radio.losses),
+        "radio_bad_packets": str(radio.bad_packets),
         "camera_connects": str(camera.connects),
         "camera_losses": str(camera.losses),
         "seconds": f"{seconds:.3f}",

@@ -118,6 +118,13 @@ class Drone:
         return values
 
     def stm32_tick(self, t_ns: int) -> int:
+        """The STM32's counter: it counts the GAP8's GPIO edges, so it stays 0 when the GAP8
+        never synchronised (``sync_missed``) and stops when the GAP8 alone reset."""
+        if self.faults.sync_missed:
+            return 0
+        reset_s = self.faults.gap8_reset_s
+        if reset_s >= 0:
+            t_ns = min(t_ns, int(reset_s * 1e9))
         return self.clock.stm32_tick_at(t_ns)
 
     def stm32_epoch(self, t_ns: int) -> int:

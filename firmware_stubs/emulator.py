@@ -9,6 +9,9 @@ module speaks.
 Accounting for the ground truth: a log packet counts when it was sent to the session peer (and
 not lost to the ``radio_loss`` fault); a frame counts when all its writes went to one connected
 TCP client (``has_header`` tells whether the 306-B header preceded it on that connection).
+Every injected fault event that reached the host is counted in ``injected`` (``faults.json``
+beside the truth): a frame no receiver can rebuild (truncated, reset, bad header) is there and
+not in ``frames.parquet``, a cut-short log packet is there and not in ``samples.parquet``.
 """
 
 from __future__ import annotations
@@ -17,7 +20,9 @@ import contextlib
 import select
 import selectors
 import socket
+import struct
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -30,10 +35,13 @@ from firmware_stubs.errors import EmulatorError
 from firmware_stubs.faults import Faults
 from firmware_stubs.gap8 import FrameTruth, Gap8, Gap8Config, Write
 from firmware_stubs.truth import write_truth
+from schemas.wire import JPEG_EOI
 
 LOOPBACK = "127.0.0.1"
 MAX_SLEEP_S = 0.02
 MAX_CLIENT_BACKLOG_BYTES = 8 << 20  # a client this far behind is considered gone
+STRADDLE_PAUSE_S = 0.004  # soi_straddle: wall pause between FF and D8 (the reader wakes up)
+BAD_HEADER_BYTES = 306  # a restarted NINA stores the first packet it gets as the header
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,6 +66,8 @@ class _Client:
     seen_header: bool = False
     receiving_seq: int | None = None
     frame_has_header: bool = False
+    hung: bool = False  # tcp_hang_connects: accepted, then served nothing
+    silenced_seq: int | None = None  # tcp_silent_s: a frame NINA did not send
 
 
 @dataclass(slots=True)
@@ -95,8 +105,25 @@ class Emulator:
                 final_4b_rate=faults.final_4b,
                 stall_at_ns=int(faults.camera_stall_s * 1e9) if faults.camera_stall_s >= 0 else -1,
                 stall_ns=faults.camera_stall_ms * 1_000_000,
+                truncate_rate=faults.jpeg_truncate,
+                no_eoi_rate=faults.no_eoi,
+                straddle_rate=faults.soi_straddle,
+                boot_delay_ns=faults.gap8_boot_ms * 1_000_000,
+                sync_missed=faults.sync_missed,
+                reset_at_ns=_at_ns(faults.gap8_reset_s),
+                wifi_kbps=faults.wifi_kbps,
+                wifi_sigma=faults.wifi_sigma,
             ),
         )
+        self.injected: Counter[str] = Counter()
+        self._rst_at_ns = _at_ns(faults.tcp_rst_s)
+        self._silent_from_ns = _at_ns(faults.tcp_silent_s)
+        self._silent_until_ns = self._silent_from_ns + faults.tcp_silent_ms * 1_000_000
+        self._silent = False
+        self._nina_restart_ns = _at_ns(faults.nina_restart_s)
+        self._bad_header: bytes | None = None  # after a NINA restart: what it sends as header
+        self._refuse_until_ns: int | None = None
+        self._hang_left = 0
         self._radio_rng = self.drone.streams.radio
         self._link_rng = self.drone.streams.link
         self._held: LogPacket | None = None  # radio_reorder: a packet waiting for the next
@@ -108,6 +135,7 @@ class Emulator:
         self._selector = selectors.DefaultSelector()
         self._udp = self._bind_udp(config.radio_port)
         self._listener = self._bind_tcp(config.camera_port)
+        self._camera_port = self._listener.getsockname()[1]
         self._client: _Client | None = None
         self._selector.register(self._udp, selectors.EVENT_READ, "udp")
         self._selector.register(self._listener, selectors.EVENT_READ, "listen")
@@ -191,13 +219,15 @@ class Emulator:
         finally:
             self.close()
         if self.config.truth_dir is not None:
-            write_truth(self.config.truth_dir, self.truth.frames, self.truth.samples)
+            write_truth(
+                self.config.truth_dir, self.truth.frames, self.truth.samples, dict(self.injected)
+            )
         return self.truth
 
     def close(self) -> None:
         if self._client is not None:
             self._drop_client()
-        for sock in (self._udp, self._listener):
+        for sock in (self._udp, self._listener):  # closed ones too (close() is idempotent)
             with contextlib.suppress(KeyError, ValueError):
                 self._selector.unregister(sock)
             sock.close()
@@ -217,12 +247,49 @@ class Emulator:
             self._bring_radio_up()
         if self._close_at_ns is not None and now >= self._close_at_ns:
             self._close_at_ns = None
+            if self._client is not None:
+                self.injected["tcp_close"] += 1
             self._drop_client()  # NINA loses the client mid-frame (aideck-stream.md §4.5)
+            self._after_nina_drop(now)
+        if 0 <= self._rst_at_ns <= now:
+            self._rst_at_ns = -1
+            if self._client is not None:
+                self.injected["tcp_rst"] += 1
+                with contextlib.suppress(OSError):  # linger 0: close() sends RST, not FIN
+                    self._client.sock.setsockopt(
+                        socket.SOL_SOCKET, socket.SO_LINGER, struct.pack("ii", 1, 0)
+                    )
+            self._drop_client()
+            self._after_nina_drop(now)
+        if 0 <= self._nina_restart_ns <= now:
+            self._nina_restart_ns = -1
+            self.injected["nina_restart"] += 1
+            self._bad_header = b""  # learnt from the next packet
+            self._drop_client()
+        if self._refuse_until_ns is not None and now >= self._refuse_until_ns:
+            self._refuse_until_ns = None
+            self._listen_again()
+        self._silent = 0 <= self._silent_from_ns <= now < self._silent_until_ns
         self.stm32.check_watchdog(time.monotonic_ns())
         for packet in self.stm32.due_log_packets(now):
             self._send_log(packet)
         for write in self.gap8.pop_due(now):
             self._deliver(write)
+
+    def _after_nina_drop(self, now: int) -> None:
+        """tcp_refuse_ms: stop listening for a while; tcp_hang_connects: then hang accepts."""
+        faults = self.config.faults
+        self._hang_left = faults.tcp_hang_connects
+        if faults.tcp_refuse_ms > 0:
+            self._refuse_until_ns = now + faults.tcp_refuse_ms * 1_000_000
+            with contextlib.suppress(KeyError, ValueError):
+                self._selector.unregister(self._listener)
+            self._listener.close()  # connect() now gets ECONNREFUSED
+
+    def _listen_again(self) -> None:
+        self._listener = self._bind_tcp(self._camera_port)
+        if self._client is None:
+            self._selector.register(self._listener, selectors.EVENT_READ, "listen")
 
     def _take_radio_down(self) -> None:
         """A real reboot loses the link: close the UDP port, so cflib's next datagram gets
@@ -283,6 +350,12 @@ class Emulator:
         faults = self.config.faults
         if faults.radio_loss > 0 and self._radio_rng.random() < faults.radio_loss:
             return
+        if faults.radio_short > 0 and self._radio_rng.random() < faults.radio_short:
+            # cut short anywhere after the CRTP header byte: not in the truth, counted
+            cut = int(self._radio_rng.integers(1, len(packet.data)))
+            if self._sendto(packet.data[:cut], peer):
+                self.injected["log_packets_short"] += 1
+            return
         reorder = faults.radio_reorder
         if reorder > 0 and self._held is None and self._radio_rng.random() < reorder:
             self._held = packet
@@ -315,6 +388,10 @@ class Emulator:
         sock.setblocking(False)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._client = _Client(sock)
+        if self._hang_left > 0:  # a leaked NINA connection slot: accepted, then nothing
+            self._hang_left -= 1
+            self._client.hung = True
+            self.injected["tcp_hung_connects"] += 1
         # one client at a time: stop accepting until this one goes (backlog 1 queues the next)
         self._selector.unregister(self._listener)
         self._selector.register(sock, selectors.EVENT_READ, "client")
@@ -327,8 +404,9 @@ class Emulator:
         with contextlib.suppress(KeyError, ValueError):
             self._selector.unregister(client.sock)
         client.sock.close()
-        with contextlib.suppress(KeyError, ValueError, OSError):
-            self._selector.register(self._listener, selectors.EVENT_READ, "listen")
+        if self._listener.fileno() >= 0:  # not while refusing (tcp_refuse_ms)
+            with contextlib.suppress(KeyError, ValueError, OSError):
+                self._selector.register(self._listener, selectors.EVENT_READ, "listen")
 
     def _client_event(self) -> None:
         client = self._client
@@ -366,14 +444,41 @@ class Emulator:
             return _split(data, self._link_rng)
         return [data]
 
+    def _nina_data(self, write: Write) -> bytes:
+        """What NINA sends for this write: after a restart without the GAP8 its header and
+        footer are the first packets it got after the restart (§4 row 8)."""
+        if self._bad_header is None:
+            return write.data
+        if not self._bad_header:
+            self._bad_header = write.data[:BAD_HEADER_BYTES].ljust(BAD_HEADER_BYTES, b"\0")
+        if write.is_header:
+            return self._bad_header
+        if write.data == JPEG_EOI:
+            return self._bad_header[:2]
+        return write.data
+
     def _deliver(self, write: Write) -> None:
         client = self._client
         if client is None:
             return  # NINA discards data while nobody is connected; the GAP8 keeps going
+        if client.hung:
+            return
         if write.first:
+            if self._silent:  # NINA hangs between frames: the connection stays, no byte
+                client.silenced_seq = write.seq
+                self.injected["tcp_silent_frames"] += 1
+                return
             client.receiving_seq = write.seq
             client.frame_has_header = client.seen_header
-        for piece in self._pieces(write.data):
+        if client.silenced_seq == write.seq:
+            return
+        data = self._nina_data(write)
+        pieces = self._pieces(data)
+        if write.straddle and data[:1] == b"\xff" and len(pieces) == 1:
+            pieces = [data[:1], data[1:]]
+        for i, piece in enumerate(pieces):
+            if i == 1 and write.straddle:
+                time.sleep(STRADDLE_PAUSE_S)  # the reader takes the FF alone
             if client.backlog:
                 client.backlog += piece
                 continue
@@ -392,8 +497,23 @@ class Emulator:
             return
         if write.is_header:
             client.seen_header = True
-        if write.last and write.truth is not None and client.receiving_seq == write.seq:
+        if not write.last or client.receiving_seq != write.seq:
+            return
+        if write.straddle:
+            self.injected["soi_straddles"] += 1
+        if write.dropped_footer:
+            self.injected["frames_without_footer"] += 1
+        if self._bad_header is not None:
+            self.injected["frames_bad_header"] += 1  # no receiver can frame it
+        elif write.damage:
+            self.injected[f"frames_{write.damage}"] += 1
+        elif write.truth is not None:
             self.truth.frames.append(_frame_row(write.truth, client.frame_has_header))
+
+
+def _at_ns(seconds: float) -> int:
+    """A fault's simulated second as ns; -1 (never) for a negative one."""
+    return int(seconds * 1e9) if seconds >= 0 else -1
 
 
 def _split(data: bytes, rng: np.random.Generator) -> list[bytes]:

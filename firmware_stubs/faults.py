@@ -39,6 +39,21 @@ class Faults:
     camera_stall_s: float = -1.0  # the GAP8 camera freezes at this second (ticks go on)
     camera_stall_ms: int = 1500  # for this long
     tcp_close_s: float = -1.0  # the NINA drops the TCP client at this second (mid-frame)
+    radio_short: float = 0.0  # probability that a LOGDATA packet arrives cut short
+    soi_straddle: float = 0.0  # probability that a header's FF | D8 go in two TCP segments
+    jpeg_truncate: float = 0.0  # probability that the encoder's output is cut short (§3b)
+    no_eoi: float = 0.0  # probability that NINA's FF D9 footer write is lost
+    tcp_rst_s: float = -1.0  # the NINA resets (RST) the TCP client at this second
+    tcp_silent_s: float = -1.0  # from this second the NINA sends nothing (connection stays up)
+    tcp_silent_ms: int = 3000  # for this long
+    tcp_refuse_ms: int = 0  # after a tcp_close/tcp_rst the NINA refuses connections this long
+    tcp_hang_connects: int = 0  # after a tcp_close/tcp_rst this many accepts get nothing
+    gap8_boot_ms: int = 0  # GAP8 start-up delay: its first capture this much later
+    nina_restart_s: float = -1.0  # NINA restarts alone: client dropped, bad header from then on
+    sync_missed: bool = False  # the GAP8 misses the reset pulse: no tick, no frame, ever
+    gap8_reset_s: float = -1.0  # the GAP8 alone resets (mid-frame) and waits for a pulse
+    wifi_kbps: float = 0.0  # link throughput: NINA's blocking send stalls the GAP8 (0 = inf)
+    wifi_sigma: float = 0.0  # per-frame log-normal spread of that throughput (link quality)
 
 
 FAULT_HELP: dict[str, str] = {
@@ -63,11 +78,45 @@ FAULT_HELP: dict[str, str] = {
     "final_4b": "probability of a 4-B final chunk: NINA's size != 12 filter drops it (frame merge)",
     "camera_stall_s": "the GAP8 camera freezes at this second; ticks keep running; <0 = never",
     "camera_stall_ms": "how long the camera freeze lasts, simulated ms",
-    "tcp_close_s": "the NINA drops its TCP client at this second, mid-frame; <0 = never",
+    "tcp_close_s": "the NINA drops its TCP client at this second, mid-frame (FIN); <0 = never",
+    "radio_short": "probability that a LOGDATA packet arrives cut short (cflib cannot decode it)",
+    "soi_straddle": "probability that a header write goes as FF, a pause, then D8...: the SOI "
+    "straddles two TCP reads (§4 row 1, forced)",
+    "jpeg_truncate": "probability that the encoder's buffer overflows: the frame's entropy data "
+    "ends early, trailer, footer and header follow as usual (§3b, §4 row 5)",
+    "no_eoi": "probability that NINA's FF D9 footer write of a frame is lost (§4 row 5)",
+    "tcp_rst_s": "the NINA resets its TCP client (RST, not FIN) at this second; <0 = never",
+    "tcp_silent_s": "from this second the NINA sends nothing but keeps the connection; <0 = never",
+    "tcp_silent_ms": "how long the connected-but-silent spell lasts, simulated ms",
+    "tcp_refuse_ms": "after tcp_close_s/tcp_rst_s the NINA refuses connections this long (ms)",
+    "tcp_hang_connects": "after tcp_close_s/tcp_rst_s this many connections are accepted and "
+    "then served nothing (hanging reconnects, §4 row 7)",
+    "gap8_boot_ms": "GAP8 start-up delay (NINA's 1 s SPI wait and more): first capture this "
+    "much later, simulated ms (§4 row 8)",
+    "nina_restart_s": "the NINA restarts without the GAP8 at this second: client dropped, its "
+    "stored header is the first packet it got, so no JPEG header again (§4 row 8); <0 = never",
+    "sync_missed": "1: the GAP8 misses the STM32's reset pulse and waits for ever: no GPIO tick, "
+    "no frame (§4 row 9)",
+    "gap8_reset_s": "the GAP8 alone resets at this second, mid-frame: it re-sends its boot header "
+    "and footer, then waits for a pulse that never comes; ticks stop (§4 row 10b); <0 = never",
+    "wifi_kbps": "Wi-Fi throughput, kbit/s (simulated): each NINA send blocks the SPI and the "
+    "GAP8 for its transfer time, so the latched tick lags more on a slow link (§4 row 12); 0 = inf",
+    "wifi_sigma": "per-frame log-normal spread of wifi_kbps (link quality changes)",
 }
 
 
-PROBABILITIES = ("camera_drop", "radio_loss", "radio_dup", "radio_reorder", "tcp_split", "final_4b")
+PROBABILITIES = (
+    "camera_drop",
+    "radio_loss",
+    "radio_dup",
+    "radio_reorder",
+    "tcp_split",
+    "final_4b",
+    "radio_short",
+    "soi_straddle",
+    "jpeg_truncate",
+    "no_eoi",
+)
 
 
 def describe_faults() -> list[tuple[str, str, str]]:

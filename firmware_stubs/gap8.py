@@ -10,7 +10,13 @@ frame's last write when encoding took longer.
 
 Timing model (simulated ns): readout 8 ms after exposure, 3.2 ms per coded chunk (FC encode +
 SPI), 0.2 ms per NINA write. So a ~5 kB frame (7 chunks) is latched ~31 ms after its exposure
-ends: the trailer tick is *late* by 2–3 ticks, which the sync stage has to compensate.
+ends: the trailer tick is *late* by 2–3 ticks, which the sync stage has to compensate. With
+``wifi_kbps`` (§4 row 12) NINA's blocking ``send()`` of a chunk
+takes its transfer time, and the SPI (so the GAP8) waits for it before the next chunk: the
+latched tick then lags exposure by the link's transfer time too, frame by frame.
+
+Damage faults mark the last write of a frame with ``damage`` (and give it no truth row): a
+frame the GAP8 encoded but no receiver can get back intact.
 """
 
 from __future__ import annotations
@@ -32,6 +38,8 @@ READOUT_NS = 8_000_000
 CHUNK_NS = 3_200_000
 NINA_WRITE_NS = 200_000
 FIRST_CAPTURE_NS = 40_000_000  # after the reset pulse: the GAP8 starts capturing after sync
+NEVER_NS = 1 << 62
+BOOT_FOOTER_DELAY_NS = 1_000_000  # a reset GAP8 re-sends header and footer this soon
 
 
 @dataclass(frozen=True, slots=True)
@@ -66,6 +74,9 @@ class Write:
     last: bool  # last write of this frame (the header after it)
     is_header: bool
     truth: FrameTruth | None  # on the last write only
+    damage: str = ""  # on the last write of a frame no receiver can rebuild: the fault's name
+    straddle: bool = False  # soi_straddle: send FF, pause, then the rest
+    dropped_footer: bool = False  # no_eoi: this frame's FF D9 was never sent
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,6 +87,14 @@ class Gap8Config:
     final_4b_rate: float = 0.0  # fault: a 4-B final chunk, whose 12-B packet NINA drops
     stall_at_ns: int = -1  # fault: the camera freezes here ...
     stall_ns: int = 0  # ... for this long
+    truncate_rate: float = 0.0  # fault: the encoder output ends early (§3b)
+    no_eoi_rate: float = 0.0  # fault: NINA's FF D9 write is lost
+    straddle_rate: float = 0.0  # fault: the header's FF D8 straddles two TCP segments
+    boot_delay_ns: int = 0  # fault: GAP8 start-up delay
+    sync_missed: bool = False  # fault: never synchronised, never captures
+    reset_at_ns: int = -1  # fault: GAP8-only reset here
+    wifi_kbps: float = 0.0  # fault: link throughput (0 = unlimited)
+    wifi_sigma: float = 0.0
 
 
 class Gap8:
@@ -86,7 +105,10 @@ class Gap8:
         self.config = config
         self._rng = drone.streams.gap8
         self._period_ns = round(1e9 / config.fps)
-        self._next_capture_ns = FIRST_CAPTURE_NS
+        self._next_capture_ns = FIRST_CAPTURE_NS + config.boot_delay_ns
+        if config.sync_missed:
+            self._next_capture_ns = NEVER_NS  # polling_synch() waits for ever
+        self._reset_pending = config.reset_at_ns >= 0
         self._seq = 0
         self._pending: deque[Write] = deque()
         self.header: bytes | None = None
@@ -99,7 +121,10 @@ class Gap8:
 
     def pop_due(self, t_ns: int) -> list[Write]:
         """Every write due at or before ``t_ns``, in order."""
-        out = []
+        out: list[Write] = []
+        reset = self.config.reset_at_ns
+        if self._reset_pending and t_ns >= reset:
+            self._reset(reset)
         while True:
             if not self._pending and self._next_capture_ns <= t_ns:
                 self._capture()
@@ -108,6 +133,25 @@ class Gap8:
                 out.append(self._pending.popleft())
                 continue
             return out
+
+    def _reset(self, reset_ns: int) -> None:
+        """GAP8-only reset (§4 row 10b): the frame in progress is cut; at boot the GAP8 sends
+        its header and footer again, which NINA (in its DATA state) forwards; then it waits for
+        a reset pulse that never comes."""
+        self._reset_pending = False
+        kept = [w for w in self._pending if w.t_ns < reset_ns]
+        self._pending = deque(kept)
+        header = self.header or b""
+        t = max([reset_ns, *(w.t_ns for w in kept)]) + BOOT_FOOTER_DELAY_NS
+        seq = self._seq
+        self._pending.append(Write(t, header, seq, True, False, False, None))
+        self._pending.append(
+            Write(t + NINA_WRITE_NS, JPEG_EOI, seq, False, True, False, None, damage="gap8_reset")
+        )
+        self._next_capture_ns = NEVER_NS
+
+    def _transfer_ns(self, size: int, kbps: float) -> int:
+        return 0 if kbps <= 0 else round(size * 8 / kbps * 1e6)
 
     def _capture(self) -> None:
         start_ns = self._next_capture_ns
@@ -128,22 +172,40 @@ class Gap8:
             # `size != 12` filter takes for a transport header: final, footer, header vanish
             chunks = [*split_chunks(len(encoded.entropy) - 4, self._rng), 4]
             nina_drops_final = True
+        config = self.config
+        entropy = encoded.entropy
+        damage = ""
+        if config.truncate_rate > 0 and self._rng.random() < config.truncate_rate:
+            # the bitstream buffer overflowed: only the first part of the blocks is sent
+            keep = int(len(entropy) * self._rng.uniform(0.3, 0.9))
+            entropy = entropy[:keep]
+            chunks = split_chunks(len(entropy), self._rng)
+            damage = "jpeg_truncate"
+        no_eoi = config.no_eoi_rate > 0 and self._rng.random() < config.no_eoi_rate
+        straddle = config.straddle_rate > 0 and self._rng.random() < config.straddle_rate
+        kbps = config.wifi_kbps
+        if kbps > 0 and config.wifi_sigma > 0:
+            kbps *= float(np.exp(self._rng.normal(0.0, config.wifi_sigma)))
         t = start_ns + capture.exposure_ns + READOUT_NS
+        nina_free = t  # NINA's blocking send() of the previous chunk ends here
         writes: list[tuple[int, bytes, bool]] = []
         offset = 0
         for size in chunks[:-1]:
-            t += CHUNK_NS
-            writes.append((t, encoded.entropy[offset : offset + size], False))
+            t = max(t, nina_free) + CHUNK_NS
+            writes.append((t, entropy[offset : offset + size], False))
+            nina_free = t + self._transfer_ns(size, kbps)
             offset += size
-        t += CHUNK_NS
+        t = max(t, nina_free) + CHUNK_NS
         latch_ns = t
         tick = drone.clock.gap8_tick_at(latch_ns)
-        final = encoded.entropy[offset:] + struct.pack("<Q", tick)
+        final = entropy[offset:] + struct.pack("<Q", tick)
         nina = (
             [JPEG_EOI, final] if self.config.nina_order == NinaOrder.A else [final, JPEG_EOI]
         ) + [encoded.header]
         if nina_drops_final:
             nina = []
+        if no_eoi and nina:
+            nina.remove(JPEG_EOI)
         for i, data in enumerate(nina):
             writes.append((t + (i + 1) * NINA_WRITE_NS, data, i == len(nina) - 1))
         state = drone.flight.state_at(mid_ns)
@@ -180,8 +242,20 @@ class Gap8:
             return
         last = len(writes) - 1
         for i, (when, data, is_header) in enumerate(writes):
+            end = i == last
             self._pending.append(
-                Write(when, data, seq, i == 0, i == last, is_header, truth if i == last else None)
+                Write(
+                    when,
+                    data,
+                    seq,
+                    i == 0,
+                    end,
+                    is_header,
+                    truth if end and not damage else None,
+                    damage=damage if end else "",
+                    straddle=straddle and is_header,
+                    dropped_footer=no_eoi and end,
+                )
             )
 
 

@@ -12,10 +12,15 @@ latch_ns, range_true_mm, yaw_rate_cmd`` (normalised [-1, 1]), ``x_m, y_m, z_m, y
 STM32 counter, 32 bits; the wire carries its low 24), ``epoch`` (STM32 boot), ``true_ns``, and
 one column per log variable by full name (``range.front``...), null where the block lacks it.
 Values are what the host decodes (after packing to the fetch type).
+
+``faults.json``: injected fault events that reached the host, by kind (``{"tcp_rst": 1,
+"frames_jpeg_truncate": 4, "log_packets_short": 12, ...}``; see ``firmware_stubs.emulator``).
 """
 
 from __future__ import annotations
 
+import json
+from collections.abc import Mapping
 from pathlib import Path
 
 import pyarrow as pa
@@ -65,14 +70,20 @@ def _write_atomic(table: pa.Table, path: Path) -> None:
 
 
 def write_truth(
-    directory: Path, frames: list[dict[str, object]], samples: list[dict[str, object]]
+    directory: Path,
+    frames: list[dict[str, object]],
+    samples: list[dict[str, object]],
+    injected: Mapping[str, int] | None = None,
 ) -> None:
-    """Write both files into ``directory`` (created if needed), each atomically."""
+    """Write the truth files into ``directory`` (created if needed), each atomically."""
     try:
         directory.mkdir(parents=True, exist_ok=True)
         frame_cols = {name: [r.get(name) for r in frames] for name in FRAME_SCHEMA.names}
         sample_cols = {name: [r.get(name) for r in samples] for name in SAMPLE_SCHEMA.names}
         _write_atomic(pa.table(frame_cols, schema=FRAME_SCHEMA), directory / "frames.parquet")
         _write_atomic(pa.table(sample_cols, schema=SAMPLE_SCHEMA), directory / "samples.parquet")
+        tmp = directory / "faults.json.part"
+        tmp.write_text(json.dumps(dict(sorted((injected or {}).items())), indent=1) + "\n")
+        tmp.replace(directory / "faults.json")
     except OSError as err:
         raise EmulatorError(f"cannot write the ground truth to {str(directory)!r}: {err}") from err

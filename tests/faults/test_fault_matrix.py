@@ -29,7 +29,7 @@ import signal
 import subprocess
 import time
 import zlib
-from collections import Counter
+from collections import Counter, defaultdict
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +39,7 @@ import pandas as pd
 import pyarrow.parquet as pq
 import pytest
 from foxglove_schemas_protobuf.Log_pb2 import Log
+from mcap.reader import make_reader
 
 from labeling.config import BuildConfig
 from schemas import topics
@@ -71,6 +72,78 @@ FAULTS: dict[str, list[str]] = {
     "24-bit log tick wrap": [f"tick_start={(1 << 24) - 16 * 67}"],
     "lost edge pair at 16 s": ["stm32_lost_ticks_s=16"],
     "drift 300 ppm + jitter": ["drift_ppm=300", "rearm_jitter_us=400"],
+    "SOI straddles TCP reads 30%": ["soi_straddle=0.3"],
+    "truncated JPEG 5% (encoder overflow)": ["jpeg_truncate=0.05"],
+    "lost FF D9 footer 10%": ["no_eoi=0.1"],
+    "tcp RST at 16 s": ["tcp_rst_s=16"],
+    "connected but silent 5 s at 14 s": ["tcp_silent_s=14", "tcp_silent_ms=5000"],
+    "reconnects refused 3 s": ["tcp_close_s=14", "tcp_refuse_ms=3000"],
+    "reconnect hangs": ["tcp_close_s=14", "tcp_hang_connects=1"],
+    "GAP8 boot delay 12 s": ["gap8_boot_ms=12000"],
+    "NINA restart: bad header at 16 s": ["nina_restart_s=16"],
+    "missed sync pulse": ["sync_missed=1"],
+    "GAP8-only reset at 16 s": ["gap8_reset_s=16"],
+    "slow Wi-Fi: latch lag": ["wifi_kbps=900", "wifi_sigma=0.4"],
+    "short log packets 2%": ["radio_short=0.02"],
+}
+
+
+def _lines(logs: list[str], prefix: str, contains: str = "") -> int:
+    return sum(m.startswith(prefix) and contains in m for m in logs)
+
+
+# fault -> what the recording must show: (what, observed, expected minimum) from
+# (injected = the emulator's faults.json, logs = /collector/log lines, inspect anomalies, stats)
+Check = tuple[str, int, int]
+EXPECT: dict[str, object] = {
+    "SOI straddles TCP reads 30%": lambda i, logs, a, st: [
+        ("straddles injected", i.get("soi_straddles", 0), 1)
+    ],
+    "truncated JPEG 5% (encoder overflow)": lambda i, logs, a, st: [
+        ("truncated injected", i.get("frames_jpeg_truncate", 0), 1),
+        ("truncated counted", a.get("camera frame: truncated", 0), i["frames_jpeg_truncate"]),
+    ],
+    "lost FF D9 footer 10%": lambda i, logs, a, st: [
+        ("footer lines", _lines(logs, "footer: "), i["frames_without_footer"]),
+        ("inspect footer", a.get("collector log: footer", 0), i["frames_without_footer"]),
+        ("decoder no_footer", int(st["no_footer"]), i["frames_without_footer"]),
+    ],
+    "tcp RST at 16 s": lambda i, logs, a, st: [
+        ("rst injected", i.get("tcp_rst", 0), 1),
+        ("reset logged", _lines(logs, "disconnect: camera", "reset"), 1),
+    ],
+    "connected but silent 5 s at 14 s": lambda i, logs, a, st: [
+        ("silent frames", i.get("tcp_silent_frames", 0), 10),
+        ("stall logged", _lines(logs, "disconnect: camera", "no byte"), 1),
+    ],
+    "reconnects refused 3 s": lambda i, logs, a, st: [
+        ("refusals logged", _lines(logs, "reconnect: camera", "refused"), 1),
+    ],
+    "reconnect hangs": lambda i, logs, a, st: [
+        ("hung connects", i.get("tcp_hung_connects", 0), 1),
+        ("stall logged", _lines(logs, "disconnect: camera", "no byte"), 1),
+    ],
+    "NINA restart: bad header at 16 s": lambda i, logs, a, st: [
+        ("frames with a bad header", i.get("frames_bad_header", 0), 10),
+        ("no-header logged", _lines(logs, "anomaly: ", "without a JPEG header"), 1),
+    ],
+    "missed sync pulse": lambda i, logs, a, st: [
+        ("zero ticks logged", _lines(logs, "sync: every STM32 log tick"), 1),
+        ("inspect sync", a.get("collector log: sync", 0), 1),
+    ],
+    "GAP8-only reset at 16 s": lambda i, logs, a, st: [
+        ("reset injected", i.get("frames_gap8_reset", 0), 1),
+        ("stall logged", _lines(logs, "disconnect: camera", "no byte"), 1),
+    ],
+    "short log packets 2%": lambda i, logs, a, st: [
+        ("short injected", i.get("log_packets_short", 0), 10),
+        ("bad packets counted", int(st["radio_bad_packets"]), i["log_packets_short"]),
+        (
+            "bad packets logged",
+            _lines(logs, "anomaly: log packet"),
+            min(50, i["log_packets_short"]),
+        ),
+    ],
 }
 
 
@@ -121,7 +194,7 @@ def _fly(root: Path, index: int, name: str) -> Flight:
     return Flight(name, acquisition, root / "sessions" / f"{acquisition}.mcap", emulator.truth)
 
 
-def _inspect_damaged(path: Path) -> int:
+def _inspect(path: Path) -> dict[str, int]:
     proc = subprocess.run(
         [DRONET, "inspect", str(path), "--json"],
         capture_output=True,
@@ -131,11 +204,11 @@ def _inspect_damaged(path: Path) -> int:
     )
     assert proc.returncode == 0, proc.stderr
     anomalies: dict[str, int] = json.loads(proc.stdout).get("anomalies", {})
-    return sum(n for kind, n in anomalies.items() if kind.startswith("camera frame: "))
+    return anomalies
 
 
 def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, object]:
-    messages = _messages(flight.path)
+    messages = defaultdict(list, _messages(flight.path))  # a topic may have no message
     truth = pd.read_parquet(flight.truth / "frames.parquet")
     truth_crcs = Counter(truth["jpeg_crc32"].astype(np.int64).tolist())
     images = _image_keys(messages)
@@ -175,6 +248,11 @@ def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, 
     # the ToF reading is noisy: only a frame clearly on one side of the threshold is wrong
     far = (labelled["range_true_mm"] - threshold_mm).abs() > LABEL_BAND_MM
     labels_wrong = int((disagree & far).sum())
+    injected: dict[str, int] = json.loads((flight.truth / "faults.json").read_text())
+    anomalies = _inspect(flight.path)
+    stats = _metadata(flight.path)["recording_stats"]
+    expect = EXPECT.get(flight.name)
+    checks: list[Check] = expect(injected, logs, anomalies, stats) if callable(expect) else []
     return {
         "fault": flight.name,
         "sent": len(truth),
@@ -183,13 +261,24 @@ def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, 
         "missing_from_dataset": missing_from_dataset,
         "damaged": len(damaged),
         "damaged_logged": logged,
-        "damaged_inspect": _inspect_damaged(flight.path),
+        "damaged_inspect": sum(
+            n for kind, n in anomalies.items() if kind.startswith("camera frame: ")
+        ),
         "foreign_images": foreign,
         "matched": matched,
         "matched_wrongly": wrong,
         "labels_agree": f"{agree}/{len(labelled)}",
         "labels_wrong": labels_wrong,
+        "injected": " ".join(f"{k}={v}" for k, v in injected.items()) or "-",
+        "counted": " ".join(f"{what}={got}" for what, got, _ in checks) or "-",
+        "_checks": checks,
     }
+
+
+def _metadata(path: Path) -> dict[str, dict[str, str]]:
+    with path.open("rb") as stream:
+        reader = make_reader(stream)
+        return {m.name: dict(m.metadata) for m in reader.iter_metadata()}
 
 
 def _markdown(rows: list[dict[str, object]]) -> str:
@@ -210,10 +299,16 @@ def _write_report(table: str) -> None:
     REPORT.write_text(f"{head}{BEGIN}\n{stamp}\n\n{table}\n{END}{tail}")
 
 
+def _selected() -> list[tuple[int, str]]:
+    """All faults; FAULT_MATRIX_ONLY="a|b" keeps those whose name contains a or b (to debug)."""
+    wanted = [w for w in os.environ.get("FAULT_MATRIX_ONLY", "").split("|") if w]
+    return [(i, n) for i, n in enumerate(FAULTS) if not wanted or any(w in n for w in wanted)]
+
+
 @pytest.mark.slow
 def test_fault_matrix(tmp_path: Path) -> None:
     with ThreadPoolExecutor(PARALLEL) as pool:
-        flights = list(pool.map(lambda item: _fly(tmp_path, *item), enumerate(FAULTS), timeout=900))
+        flights = list(pool.map(lambda item: _fly(tmp_path, *item), _selected(), timeout=900))
     dataset_dir = tmp_path / "dataset"
     config = tmp_path / "build.toml"
     config.write_text(BUILD_TOML)
@@ -256,3 +351,5 @@ def test_fault_matrix(tmp_path: Path) -> None:
         total = int(str(row["labels_agree"]).split("/")[1])
         assert int(str(row["labels_wrong"])) <= max(1, 0.02 * total), row
         assert int(str(row["recorded"])) >= 0.5 * int(str(row["sent"])), row
+        for what, got, least in row["_checks"]:  # type: ignore[attr-defined]
+            assert got >= least, (row["fault"], what, got, least)
