@@ -6,6 +6,10 @@ A peer close, a socket error, or ``stall_timeout_s`` without a byte (the pulp-dr
 died silently on both, aideck-stream.md §4 row 6) ends the connection: the frame in progress is
 reported truncated and the client reconnects with exponential backoff until ``close()``.
 
+Two threads: ``camera`` only receives and stamps each ``recv`` with the host clock;
+``camera-decode`` feeds the decoder (which walks every frame's Huffman codes, ~5 ms), so
+decoding does not delay the host timestamps the sync stage fits its clock line to.
+
 Decoder anomalies that come with no frame to carry them (a lost footer, bytes without any
 header) are reported here, one ``/collector/log`` warning per counted event.
 """
@@ -13,6 +17,7 @@ header) are reported here, one ``/collector/log`` warning per counted event.
 from __future__ import annotations
 
 import contextlib
+import queue
 import socket
 import threading
 import time
@@ -26,6 +31,9 @@ RECV_BYTES = 65536
 BACKOFF_START_S = 0.2
 BACKOFF_MAX_S = 2.0
 EventSink = Callable[[str, str], None]  # (level "info"/"warning"/"error", text)
+# what the receiving thread hands the decoding one: bytes and their host time, the end of a
+# connection (host time, deliberate), or None (stop)
+_Chunk = tuple[bytes, int] | tuple[int, bool] | None
 
 
 def parse_camera_uri(uri: str) -> tuple[str, int]:
@@ -63,6 +71,8 @@ class CameraClient:
         self._sock: socket.socket | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._decode_thread: threading.Thread | None = None
+        self._chunks: queue.SimpleQueue[_Chunk] = queue.SimpleQueue()
         self.connects = 0
         self.losses = 0
         self._reported = DecoderCounters()
@@ -85,6 +95,10 @@ class CameraClient:
                         f"AI-deck or `dronet-collect emulate`, or check --camera"
                     ) from err
                 cancel.wait(min(BACKOFF_START_S, max(0.0, deadline - time.monotonic())))
+        self._decode_thread = threading.Thread(
+            target=self._decode, name="camera-decode", daemon=True
+        )
+        self._decode_thread.start()
         self._thread = threading.Thread(target=self._run, name="camera", daemon=True)
         self._thread.start()
 
@@ -96,6 +110,23 @@ class CameraClient:
                 sock.shutdown(socket.SHUT_RDWR)
         if self._thread is not None:
             self._thread.join(timeout=5)
+        self._chunks.put(None)
+        if self._decode_thread is not None:
+            self._decode_thread.join(timeout=30)  # what was received is decoded
+
+    def _decode(self) -> None:
+        while True:
+            item = self._chunks.get()
+            if item is None:
+                return
+            first, second = item
+            if isinstance(first, bytes):
+                frames = self.decoder.feed(first, second)
+            else:
+                frames = self.decoder.end_of_connection(first, deliberate=bool(second))
+            for frame in frames:
+                self._on_frame(frame)
+            self._report_counters()
 
     def _open(self, timeout_s: float) -> socket.socket:
         sock = socket.create_connection(self._address, timeout=timeout_s)
@@ -121,9 +152,7 @@ class CameraClient:
             why = self._pump(sock)
             sock.close()
             self._sock = None
-            stopping = self._stop.is_set()
-            for frame in self.decoder.end_of_connection(time.time_ns(), deliberate=stopping):
-                self._on_frame(frame)
+            self._chunks.put((time.time_ns(), self._stop.is_set()))
             if self._stop.is_set():
                 return
             self.losses += 1
@@ -145,10 +174,8 @@ class CameraClient:
                 return str(err)
             if not data:
                 return "closed by the peer"
+            self._chunks.put((data, time.time_ns()))
             last_byte_s = time.monotonic()
-            for frame in self.decoder.feed(data, time.time_ns()):
-                self._on_frame(frame)
-            self._report_counters()
         return "stopped"
 
     def _report_counters(self) -> None:

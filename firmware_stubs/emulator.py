@@ -273,7 +273,9 @@ class Emulator:
         self.stm32.check_watchdog(time.monotonic_ns())
         for packet in self.stm32.due_log_packets(now):
             self._send_log(packet)
-        for write in self.gap8.pop_due(now):
+        # one frame rendered per loop turn: an emulator behind on a loaded box still answers
+        # cflib (a starved UDP handshake never completes) between two renders
+        for write in self.gap8.pop_due(now, max_captures=1):
             self._deliver(write)
 
     def _after_nina_drop(self, now: int) -> None:

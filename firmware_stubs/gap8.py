@@ -119,14 +119,19 @@ class Gap8:
             return self._pending[0].t_ns
         return self._next_capture_ns
 
-    def pop_due(self, t_ns: int) -> list[Write]:
-        """Every write due at or before ``t_ns``, in order."""
+    def pop_due(self, t_ns: int, max_captures: int | None = None) -> list[Write]:
+        """Every write due at or before ``t_ns``, in order; with ``max_captures``, stop after
+        rendering that many new frames (a busy caller serves its sockets in between)."""
         out: list[Write] = []
+        captures = 0
         reset = self.config.reset_at_ns
         if self._reset_pending and t_ns >= reset:
             self._reset(reset)
         while True:
             if not self._pending and self._next_capture_ns <= t_ns:
+                if max_captures is not None and captures >= max_captures:
+                    return out
+                captures += 1
                 self._capture()
                 continue
             if self._pending and self._pending[0].t_ns <= t_ns:

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import time
 import zlib
@@ -43,12 +42,23 @@ from mcap.reader import make_reader
 
 from labeling.config import BuildConfig
 from schemas import topics
-from tests.collector.conftest import DRONET, start_emulator, start_recorder
+from tests.collector.conftest import (
+    DRONET,
+    flying,
+    land,
+    start_emulator,
+    start_recorder,
+    wait_until_recording,
+)
 from tests.collector.test_record_emulated import _image_keys, _messages
 
-TIME_SCALE = 2
-FLIGHT_S = 24  # simulated; the recorder is up after ~3-8 s (wall) on a loaded box
-PARALLEL = 3
+# Time-scale 1: rendering a frame costs ~12 ms (~25 ms at load 7), so an emulator at scale 2
+# takes half a core and, four at a time on a loaded 2-core box, falls behind the wall clock.
+TIME_SCALE = 1
+AT = 14  # simulated second of the timed faults: the recorder is up by then (~3-8 s)
+FLIGHT_S = AT + 8  # simulated seconds flown at least (and >= RECORD_S of recording)
+RECORD_S = 8  # wall seconds recorded at least
+PARALLEL = 4
 POSE_TOLERANCE_M = 0.25
 LABEL_BAND_MM = 200  # true ranges this close to the threshold may be labelled either way
 REPORT = Path(__file__).resolve().parents[2] / "docs" / "reliability.md"
@@ -62,27 +72,27 @@ FAULTS: dict[str, list[str]] = {
     "camera_drop 10%": ["camera_drop=0.1"],
     "final_4b 5% (merged frames)": ["final_4b=0.05"],
     "tcp_split 50%": ["tcp_split=0.5"],
-    "tcp_close at 16 s": ["tcp_close_s=16"],
-    "camera_stall 1.5 s at 16 s": ["camera_stall_s=16"],
-    "phantom SOI (tick 0xD8F0+)": [f"tick_start={0xD8FF - 16 * 67}"],
+    f"tcp_close at {AT} s": [f"tcp_close_s={AT}"],
+    f"camera_stall 1.5 s at {AT} s": [f"camera_stall_s={AT}"],
+    "phantom SOI (tick 0xD8F0+)": [f"tick_start={0xD8FF - AT * 67}"],
     "nina_order B": ["nina_order=B"],
     "radio loss/dup/reorder": ["radio_loss=0.05", "radio_dup=0.02", "radio_reorder=0.05"],
-    "stm32 reboot at 16 s": ["stm32_reboot_s=16"],
-    "stm32 reboot drops link": ["stm32_reboot_s=16", "stm32_reboot_drops_link=1"],
-    "24-bit log tick wrap": [f"tick_start={(1 << 24) - 16 * 67}"],
-    "lost edge pair at 16 s": ["stm32_lost_ticks_s=16"],
+    f"stm32 reboot at {AT} s": [f"stm32_reboot_s={AT}"],
+    "stm32 reboot drops link": [f"stm32_reboot_s={AT}", "stm32_reboot_drops_link=1"],
+    "24-bit log tick wrap": [f"tick_start={(1 << 24) - AT * 67}"],
+    f"lost edge pair at {AT} s": [f"stm32_lost_ticks_s={AT}"],
     "drift 300 ppm + jitter": ["drift_ppm=300", "rearm_jitter_us=400"],
     "SOI straddles TCP reads 30%": ["soi_straddle=0.3"],
     "truncated JPEG 5% (encoder overflow)": ["jpeg_truncate=0.05"],
     "lost FF D9 footer 10%": ["no_eoi=0.1"],
-    "tcp RST at 16 s": ["tcp_rst_s=16"],
-    "connected but silent 5 s at 14 s": ["tcp_silent_s=14", "tcp_silent_ms=5000"],
-    "reconnects refused 3 s": ["tcp_close_s=14", "tcp_refuse_ms=3000"],
-    "reconnect hangs": ["tcp_close_s=14", "tcp_hang_connects=1"],
-    "GAP8 boot delay 12 s": ["gap8_boot_ms=12000"],
-    "NINA restart: bad header at 16 s": ["nina_restart_s=16"],
+    f"tcp RST at {AT} s": [f"tcp_rst_s={AT}"],
+    f"connected but silent 5 s at {AT - 2} s": [f"tcp_silent_s={AT - 2}", "tcp_silent_ms=5000"],
+    "reconnects refused 3 s": [f"tcp_close_s={AT - 2}", "tcp_refuse_ms=3000"],
+    "reconnect hangs": [f"tcp_close_s={AT - 2}", "tcp_hang_connects=1"],
+    f"GAP8 boot delay {AT - 4} s": [f"gap8_boot_ms={AT * 1000 - 4000}"],
+    f"NINA restart: bad header at {AT} s": [f"nina_restart_s={AT}"],
     "missed sync pulse": ["sync_missed=1"],
-    "GAP8-only reset at 16 s": ["gap8_reset_s=16"],
+    f"GAP8-only reset at {AT} s": [f"gap8_reset_s={AT}"],
     "slow Wi-Fi: latch lag": ["wifi_kbps=900", "wifi_sigma=0.4"],
     "short log packets 2%": ["radio_short=0.02"],
 }
@@ -108,11 +118,11 @@ EXPECT: dict[str, object] = {
         ("inspect footer", a.get("collector log: footer", 0), i["frames_without_footer"]),
         ("decoder no_footer", int(st["no_footer"]), i["frames_without_footer"]),
     ],
-    "tcp RST at 16 s": lambda i, logs, a, st: [
+    f"tcp RST at {AT} s": lambda i, logs, a, st: [
         ("rst injected", i.get("tcp_rst", 0), 1),
         ("reset logged", _lines(logs, "disconnect: camera", "reset"), 1),
     ],
-    "connected but silent 5 s at 14 s": lambda i, logs, a, st: [
+    f"connected but silent 5 s at {AT - 2} s": lambda i, logs, a, st: [
         ("silent frames", i.get("tcp_silent_frames", 0), 10),
         ("stall logged", _lines(logs, "disconnect: camera", "no byte"), 1),
     ],
@@ -123,7 +133,7 @@ EXPECT: dict[str, object] = {
         ("hung connects", i.get("tcp_hung_connects", 0), 1),
         ("stall logged", _lines(logs, "disconnect: camera", "no byte"), 1),
     ],
-    "NINA restart: bad header at 16 s": lambda i, logs, a, st: [
+    f"NINA restart: bad header at {AT} s": lambda i, logs, a, st: [
         ("frames with a bad header", i.get("frames_bad_header", 0), 10),
         ("no-header logged", _lines(logs, "anomaly: ", "without a JPEG header"), 1),
     ],
@@ -131,7 +141,7 @@ EXPECT: dict[str, object] = {
         ("zero ticks logged", _lines(logs, "sync: every STM32 log tick"), 1),
         ("inspect sync", a.get("collector log: sync", 0), 1),
     ],
-    "GAP8-only reset at 16 s": lambda i, logs, a, st: [
+    f"GAP8-only reset at {AT} s": lambda i, logs, a, st: [
         ("reset injected", i.get("frames_gap8_reset", 0), 1),
         ("stall logged", _lines(logs, "disconnect: camera", "no byte"), 1),
     ],
@@ -156,18 +166,27 @@ class Flight:
 
 
 def _fly(root: Path, index: int, name: str) -> Flight:
+    """One flight; flown again (once) when the recorder came up after the timed faults."""
+    timed = any("_s=" in f for f in FAULTS[name])
+    flight, up_sim_s = _fly_once(root / "try1", index, name)
+    if timed and up_sim_s >= AT - 2:
+        print(f"\n{name}: the recorder was up only at {up_sim_s:.1f} s (simulated); again")
+        flight, up_sim_s = _fly_once(root / "try2", index, name)
+    # a timed fault must happen while recording (else its row proves nothing)
+    assert not timed or up_sim_s < AT - 2, (name, up_sim_s)
+    return flight
+
+
+def _fly_once(root: Path, index: int, name: str) -> tuple[Flight, float]:
+    """Emulate (no --duration: it runs until SIGINT) and record; end the flight once it has
+    lasted FLIGHT_S simulated seconds and the recorder has been up RECORD_S wall seconds.
+    Also returns the latest simulated second at which the recorder can have come up."""
     acquisition = f"f{index:02d}"
     tmp = root / acquisition
     switches = [a for f in FAULTS[name] for a in ("--fault", f)]
+    launched_s = time.monotonic()  # <= the emulator's process start: sim time bound
     emulator = start_emulator(
-        tmp,
-        "--duration",
-        str(FLIGHT_S),
-        "--time-scale",
-        str(TIME_SCALE),
-        "--seed",
-        str(20 + index),
-        *switches,
+        tmp, "--time-scale", str(TIME_SCALE), "--seed", str(20 + index), *switches
     )
     recorder = start_recorder(
         emulator,
@@ -179,19 +198,16 @@ def _fly(root: Path, index: int, name: str) -> Flight:
         "--meta",
         f"emulator.seed={20 + index}",
     )
-    try:
-        emulator.proc.wait(FLIGHT_S / TIME_SCALE + 60)
-        assert emulator.stop() == 0, emulator.log_tail()
-        time.sleep(0.5)
-        recorder.send_signal(signal.SIGINT)
-        _out, err = recorder.communicate(timeout=60)
-    finally:
-        for proc in (recorder, emulator.proc):
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait(30)
+    with flying(emulator, recorder):
+        wait_until_recording(recorder, root / "sessions" / f"{acquisition}.mcap.part", 90)
+        up_s = time.monotonic()
+        up_sim_s = (up_s - launched_s) * TIME_SCALE  # at most this simulated second
+        end_s = max(launched_s + FLIGHT_S / TIME_SCALE, up_s + RECORD_S)
+        time.sleep(max(0.0, end_s - time.monotonic()))
+        _out, err = land(emulator, recorder)
     assert recorder.returncode == 0, (name, err)
-    return Flight(name, acquisition, root / "sessions" / f"{acquisition}.mcap", emulator.truth)
+    path = root / "sessions" / f"{acquisition}.mcap"
+    return Flight(name, acquisition, path, emulator.truth), up_sim_s
 
 
 def _inspect(path: Path) -> dict[str, int]:
@@ -309,6 +325,10 @@ def _selected() -> list[tuple[int, str]]:
 def test_fault_matrix(tmp_path: Path) -> None:
     with ThreadPoolExecutor(PARALLEL) as pool:
         flights = list(pool.map(lambda item: _fly(tmp_path, *item), _selected(), timeout=900))
+    sessions = tmp_path / "sessions"  # the flights' files (of their last try), for one build
+    sessions.mkdir()
+    for flight in flights:
+        (sessions / flight.path.name).symlink_to(flight.path)
     dataset_dir = tmp_path / "dataset"
     config = tmp_path / "build.toml"
     config.write_text(BUILD_TOML)

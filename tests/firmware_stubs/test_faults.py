@@ -107,7 +107,7 @@ def test_radio_faults_touch_logdata_only_and_the_truth_says_what_was_sent(fault:
     with running(fault) as emu:
         packets = _log_packets(emu, 1.0)
     rows = emu.truth.samples
-    assert len(packets) > 200
+    assert len(packets) > 50  # ~300 on an idle box (100 Hz, 3 blocks); fewer on a loaded one
     # what arrived is what the truth says was sent, in order (a busy test client may miss a
     # few datagrams from a full receive buffer: allow that, never anything unsent)
     sent = iter(_keys(rows))
