@@ -131,6 +131,11 @@ class LatencyModel:
         )
         sized = [f for f in window if math.isfinite(f.entropy_bytes)]
         values = np.asarray([self._stream_latency(f) for f in sized], dtype=np.float64)
+        lo, hi = self.config.stream_plausible_ns
+        if not lo <= float(np.median(values)) <= hi:
+            # spans from a host too loaded to read chunks as they came (seen: 182 ms)
+            self._stream_line = None
+            return image
         return LatencyEstimate(
             round(float(np.median(values))),
             LatencySource.STREAM,

@@ -62,6 +62,7 @@ class SyncConfig:
     stream_chunk_bytes: int = 785  # mean non-final chunk (765–1024 B, mostly 770–800)
     stream_overhead_bytes: int = 308  # header (306 B) + footer in CameraFrame.size_bytes
     stream_min_frames: int = 20  # frames with a measured span needed to use them
+    stream_plausible_ns: tuple[int, int] = (15_000_000, 60_000_000)  # else the spans are junk
     min_shift_px: float = 1.5  # a pair turns if the image moved at least this much
     max_pair_ticks: int = 20  # pairs further apart (dropped frames) are not used
     time_scale: float = 1.0  # device ns per host ns (the emulator's --time-scale K)
