@@ -6,6 +6,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from collector.sync_clock import (
     ClockLine,
@@ -135,3 +137,25 @@ def test_the_envelope_line_ignores_a_window_wide_delay() -> None:
     env_moved = abs(at_centre(env) - at_centre(calm_env))
     assert ls_moved > 5 * MS
     assert env_moved < ls_moved / 2
+
+
+@given(
+    delays_ms=st.lists(st.integers(0, 1400), min_size=2, max_size=150),
+    start=st.integers(1, 2**24 - 1),
+)
+def test_delays_up_to_the_limit_never_start_an_epoch(delays_ms: list[int], start: int) -> None:
+    # consecutive ticks (wrapping at 2^24), each arrival delayed 0..1.4 s, read in host order
+    n = len(delays_ms)
+    tick = start + np.arange(n, dtype=np.int64)
+    host = HOST0 + tick * TICK + np.asarray(delays_ms, dtype=np.int64) * MS
+    order = np.argsort(host, kind="stable")
+    raw = tick[order] % 2**24
+    got = assign_epochs(raw, host[order], EpochRule())
+    ok = got.accepted
+    assert ok.tolist() == (raw != 0).tolist()  # only the pre-sync value 0 is dropped
+    assert set(got.epoch[ok].tolist()) <= {0}
+    first = int(np.flatnonzero(ok)[0]) if ok.any() else 0
+    if ok.any():
+        assert (got.tick[ok] - got.tick[first]).tolist() == (
+            tick[order][ok] - tick[order][first]
+        ).tolist()
