@@ -29,6 +29,7 @@ from google.protobuf.message import DecodeError
 from mcap.exceptions import McapError
 from mcap.reader import McapReader, make_reader
 from mcap.summary import Summary
+from numpy.typing import NDArray
 
 from labeling.errors import DatasetError
 from labeling.load_chunks import iter_channel_messages
@@ -254,8 +255,8 @@ def _read_json_topics(
         decoded: dict[str, list[dict[str, Any]]] = {}
         for channel_id, datas in raw.items():
             docs = _decode_json_array(b"[" + b",".join(datas) + b"]")
-            if len(docs) != len(datas) or not all(isinstance(doc, dict) for doc in docs):
-                raise ValueError(f"{ids[channel_id]} holds a message that is not a JSON object")
+            if not isinstance(docs, list) or len(docs) != len(datas):
+                raise ValueError(f"{ids[channel_id]} holds a message that is not one JSON value")
             decoded[ids[channel_id]] = docs
         return decoded
     except (McapError, struct.error, ValueError, EOFError, OSError) as err:
@@ -274,33 +275,30 @@ def _frame_table(
 ) -> pd.DataFrame:
     """One row per frame that has both a /camera/frame and a /sync/match message."""
     seqs = sorted(set(camera) & set(matches))
-    rows = []
-    for seq in seqs:
-        cam, match = camera[seq], matches[seq]
-        rows.append(
-            {
-                "frame_seq": seq,
-                "tick": int(cam["tick"]),
-                "epoch": int(cam["epoch"]),
-                "frame_status": str(cam["status"]),
-                "size_bytes": int(cam["size_bytes"]),
-                "host_receive_ns": int(cam["host_receive_ns"]),
-                "matched": bool(match["matched"]),
-                "t_exposure_ns": int(match["t_exposure_ns"]),
-                **{name: match.get(name) for name in _NULLABLE_INT},
-                **{name: match.get(name) for name in _FLOATS},
-            }
-        )
-    table = pd.DataFrame(rows, columns=list(FRAME_COLUMNS))
-    for name in ("frame_seq", "tick", "epoch", "size_bytes", "host_receive_ns", "t_exposure_ns"):
-        table[name] = table[name].astype(np.int64)
-    table["matched"] = table["matched"].astype(bool)
-    table["frame_status"] = table["frame_status"].astype(str)
+    cams = [camera[seq] for seq in seqs]
+    found = [matches[seq] for seq in seqs]
+
+    def ints(docs: list[dict[str, Any]], key: str) -> NDArray[np.int64]:
+        return np.array([int(doc[key]) for doc in docs], dtype=np.int64).reshape(len(docs))
+
+    columns: dict[str, Any] = {
+        "frame_seq": np.array(seqs, dtype=np.int64).reshape(len(seqs)),
+        "tick": ints(cams, "tick"),
+        "epoch": ints(cams, "epoch"),
+        "frame_status": pd.Series([str(c["status"]) for c in cams], dtype=object),
+        "size_bytes": ints(cams, "size_bytes"),
+        "host_receive_ns": ints(cams, "host_receive_ns"),
+        "matched": np.array([bool(m["matched"]) for m in found], dtype=bool).reshape(len(seqs)),
+        "t_exposure_ns": ints(found, "t_exposure_ns"),
+    }
     for name in _NULLABLE_INT:
-        table[name] = table[name].astype("Int64")
+        columns[name] = pd.array([m.get(name) for m in found], dtype="Int64")
     for name in _FLOATS:
-        table[name] = pd.to_numeric(table[name], errors="coerce").astype(np.float64)
-    return table
+        values = [m.get(name) for m in found]
+        columns[name] = np.array(
+            [np.nan if v is None else float(v) for v in values], dtype=np.float64
+        ).reshape(len(values))
+    return pd.DataFrame(columns, columns=list(FRAME_COLUMNS))
 
 
 def overrides_path(recording: Path) -> Path:
