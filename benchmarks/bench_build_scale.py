@@ -14,7 +14,9 @@ The input is generated once and cached under ``benchmarks/cache/`` (gitignored):
 
 Bound (same run, one core): ``cv2.imdecode`` of every original JPEG + ``cv2.imencode`` of a
 200x200 crop, timed on the 9 unique recordings and scaled by each one's replica count (the
-replicas are the same bytes). Build throughput = input frames / build wall time, compared with
+replicas are the same bytes). It is timed right before and right after the build and the two
+are averaged (both printed), so a machine whose load changes during the run moves the bound
+with the build. Build throughput = input frames / build wall time, compared with
 that bound on 1 core and on 2 (the build runs 2 processes). bench_build.py (the build stage's
 own benchmark) measures the same ratio on small synthetic inputs.
 
@@ -118,6 +120,7 @@ def main() -> None:
     seeds = seed_recordings()[:N_SEEDS]
     sessions, counts = replicate(seeds, n)
     size_gb = sum(p.stat().st_size for p in sessions.glob("*.mcap")) / 1e9
+    before_s, _ = bound_seconds(seeds, counts)
     with tempfile.TemporaryDirectory(dir=CACHE, prefix="build-") as tmp:
         out = Path(tmp) / "dataset"
         start = time.perf_counter()
@@ -134,7 +137,8 @@ def main() -> None:
         manifest = json.loads((out / "manifest.json").read_text())
     frames_in = sum(int(entry["frames_recorded"]) for entry in manifest["inputs"])
     rows_out = sum(int(c["total"]) for c in manifest["counts"].values())
-    bound_s, bound_frames = bound_seconds(seeds, counts)
+    after_s, bound_frames = bound_seconds(seeds, counts)
+    bound_s = (before_s + after_s) / 2
     build_fps = frames_in / build_s
     bound_fps = bound_frames / bound_s
     print(
@@ -150,8 +154,9 @@ def main() -> None:
     )
     print(
         f"| build throughput, 2 processes | {build_fps:,.0f} frames/s | cv2 imdecode+imencode "
-        f"bound, 1 core: {bound_fps:,.0f} frames/s | {build_fps / bound_fps:.2f}x "
-        f"| >= {TARGET_RATIO:g}x |"
+        f"bound, 1 core: {bound_fps:,.0f} frames/s (before the build "
+        f"{bound_frames / before_s:,.0f}, after {bound_frames / after_s:,.0f}) "
+        f"| {build_fps / bound_fps:.2f}x | >= {TARGET_RATIO:g}x |"
     )
     print(
         f"| | | same bound, 2 cores (ideal): {2 * bound_fps:,.0f} frames/s "
@@ -170,6 +175,8 @@ def main() -> None:
             "build_s": build_s,
             "build_frames_per_s": build_fps,
             "bound_frames_per_s_1core": bound_fps,
+            "bound_frames_per_s_before": bound_frames / before_s,
+            "bound_frames_per_s_after": bound_frames / after_s,
             "ratio_1core": build_fps / bound_fps,
             "ratio_2core": build_fps / (2 * bound_fps),
         },
