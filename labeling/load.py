@@ -285,7 +285,7 @@ def _frame_table(
         "frame_seq": np.array(seqs, dtype=np.int64).reshape(len(seqs)),
         "tick": ints(cams, "tick"),
         "epoch": ints(cams, "epoch"),
-        "frame_status": pd.Series([str(c["status"]) for c in cams], dtype=object),
+        "frame_status": pd.Series([str(c["status"]) for c in cams], dtype=object).astype(str),
         "size_bytes": ints(cams, "size_bytes"),
         "host_receive_ns": ints(cams, "host_receive_ns"),
         "matched": np.array([bool(m["matched"]) for m in found], dtype=bool).reshape(len(seqs)),
