@@ -11,10 +11,11 @@ emulator's truth:
 * no frame is matched wrongly: a matched frame's pose (``/sync/match``) lies within
   POSE_TOLERANCE_M of the true pose at its true exposure (a match across a gap or an epoch
   would be off by hundreds of ms of flight);
-* the collision labels of the dataset follow the rule on the TRUE range (``range_true_mm <
-  threshold``): ``labels_wrong`` counts the frames labelled the other way whose true range is
-  more than LABEL_BAND_MM from the threshold; at most 1 (or 2 %) per flight (0-1 are seen:
-  open point in docs/reliability.md; the ToF noise flips frames right at the threshold).
+* the collision labels of the dataset follow the rule on the TRUE ToF readings at the frame's
+  true exposure (``labels_wrong`` must be 0; see :func:`_sensor_label_errors`);
+  ``labels_agree`` compares with the geometric range at exposure (information only: the ToF
+  holds each reading 50 ms and is noisy, so near the threshold or at an edge of the view it
+  may differ).
 
 The table is printed; with FAULT_MATRIX_WRITE=1 it also replaces the table of
 docs/reliability.md (between markers). Not by default: a test run in someone's work tree must
@@ -26,6 +27,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import threading
 import time
 import zlib
 from collections import Counter, defaultdict
@@ -59,8 +61,11 @@ AT = 14  # simulated second of the timed faults: the recorder is up by then (~3-
 FLIGHT_S = AT + 8  # simulated seconds flown at least (and >= RECORD_S of recording)
 RECORD_S = 8  # wall seconds recorded at least
 PARALLEL = 4
+STARTING = threading.Lock()  # flights start one after the other (then fly side by side)
 POSE_TOLERANCE_M = 0.25
-LABEL_BAND_MM = 200  # true ranges this close to the threshold may be labelled either way
+# labels are judged on the logged ToF values within this of the true exposure: one 15 ms tick
+# (the matcher's resolution) plus the exposure estimate's error
+SENSOR_WINDOW_NS = 25_000_000
 REPORT = Path(__file__).resolve().parents[2] / "docs" / "reliability.md"
 # every labelled frame in the dataset once: no balancing, no augmented copies
 BUILD_TOML = "[balance]\nremove_fraction = 0.0\n[augment]\nenabled = false\n"
@@ -184,27 +189,35 @@ def _fly_once(root: Path, index: int, name: str) -> tuple[Flight, float]:
     acquisition = f"f{index:02d}"
     tmp = root / acquisition
     switches = [a for f in FAULTS[name] for a in ("--fault", f)]
-    launched_s = time.monotonic()  # <= the emulator's process start: sim time bound
-    emulator = start_emulator(
-        tmp, "--time-scale", str(TIME_SCALE), "--seed", str(20 + index), *switches
-    )
-    recorder = start_recorder(
-        emulator,
-        root / "sessions",
-        "--name",
-        acquisition,
-        "--meta",
-        f"emulator.time_scale={TIME_SCALE}",
-        "--meta",
-        f"emulator.seed={20 + index}",
-    )
-    with flying(emulator, recorder):
-        wait_until_recording(recorder, root / "sessions" / f"{acquisition}.mcap.part", 90)
-        up_s = time.monotonic()
-        up_sim_s = (up_s - launched_s) * TIME_SCALE  # at most this simulated second
-        end_s = max(launched_s + FLIGHT_S / TIME_SCALE, up_s + RECORD_S)
-        time.sleep(max(0.0, end_s - time.monotonic()))
-        _out, err = land(emulator, recorder)
+    STARTING.acquire()  # one start-up at a time: eight processes importing at once on 2 cores
+    starting = True
+    try:
+        launched_s = time.monotonic()  # <= the emulator's process start: sim time bound
+        emulator = start_emulator(
+            tmp, "--time-scale", str(TIME_SCALE), "--seed", str(20 + index), *switches
+        )
+        recorder = start_recorder(
+            emulator,
+            root / "sessions",
+            "--name",
+            acquisition,
+            "--meta",
+            f"emulator.time_scale={TIME_SCALE}",
+            "--meta",
+            f"emulator.seed={20 + index}",
+        )
+        with flying(emulator, recorder):
+            wait_until_recording(recorder, root / "sessions" / f"{acquisition}.mcap.part", 90)
+            STARTING.release()
+            starting = False
+            up_s = time.monotonic()
+            up_sim_s = (up_s - launched_s) * TIME_SCALE  # at most this simulated second
+            end_s = max(launched_s + FLIGHT_S / TIME_SCALE, up_s + RECORD_S)
+            time.sleep(max(0.0, end_s - time.monotonic()))
+            _out, err = land(emulator, recorder)
+    finally:
+        if starting:
+            STARTING.release()
     assert recorder.returncode == 0, (name, err)
     path = root / "sessions" / f"{acquisition}.mcap"
     return Flight(name, acquisition, path, emulator.truth), up_sim_s
@@ -257,13 +270,14 @@ def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, 
         true = by_tick.loc[match["frame_tick"]]
         error = float(np.hypot(match["x_m"] - true["x_m"], match["y_m"] - true["y_m"]))
         wrong += error > POSE_TOLERANCE_M
-    labelled = ours.merge(truth.drop_duplicates("tick"), on="tick")
-    labelled = labelled[labelled["range_valid"]]
+    labelled_all = ours.merge(truth.drop_duplicates("tick"), on="tick")
+    labelled = labelled_all[labelled_all["range_valid"]]
+    # against the geometry (information: the ToF holds each reading 50 ms, so at an edge of
+    # the view the sensor lags the true range: see reliability.md)
     disagree = labelled["collision"] != (labelled["range_true_mm"] < threshold_mm).astype(int)
     agree = int((~disagree).sum())
-    # the ToF reading is noisy: only a frame clearly on one side of the threshold is wrong
-    far = (labelled["range_true_mm"] - threshold_mm).abs() > LABEL_BAND_MM
-    labels_wrong = int((disagree & far).sum())
+    samples = pd.read_parquet(flight.truth / "samples.parquet")
+    labels_wrong, ambiguous = _sensor_label_errors(labelled_all, samples)
     injected: dict[str, int] = json.loads((flight.truth / "faults.json").read_text())
     anomalies = _inspect(flight.path)
     stats = _metadata(flight.path)["recording_stats"]
@@ -285,10 +299,36 @@ def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, 
         "matched_wrongly": wrong,
         "labels_agree": f"{agree}/{len(labelled)}",
         "labels_wrong": labels_wrong,
+        "labels_ambiguous": ambiguous,
+        "samples": int(stats["radio_samples"]),
+        "link_losses": f"{stats['radio_losses']}/{stats['camera_losses']}",
         "injected": " ".join(f"{k}={v}" for k, v in injected.items()) or "-",
         "counted": " ".join(f"{what}={got}" for what, got, _ in checks) or "-",
         "_checks": checks,
     }
+
+
+def _sensor_label_errors(labelled: pd.DataFrame, samples: pd.DataFrame) -> tuple[int, int]:
+    """(wrong, ambiguous) collision labels against the rule on what the STM32 TRULY logged
+    around each frame's true exposure: the range.front samples (exact values, as sent) within
+    SENSOR_WINDOW_NS of it. Wrong: all those samples give one label and the dataset the other
+    (a match to the wrong sample, across a gap or an epoch, or a labelling error). Ambiguous:
+    a ToF update inside the window (the two labels are one sync quantum apart) or no sample."""
+    rule = BuildConfig().collision
+    rows = samples[samples["range.front"].notna()].sort_values("true_ns")
+    t = rows["true_ns"].to_numpy(np.int64)
+    valid = rows["mRange.rangeStatusFront"].isin(rule.valid_statuses).to_numpy()
+    label = (valid & (rows["range.front"].to_numpy(float) < rule.threshold_mm)).astype(int)
+    wrong = ambiguous = 0
+    for exposure_ns, collision in zip(labelled["exposure_ns"], labelled["collision"], strict=True):
+        lo = np.searchsorted(t, exposure_ns - SENSOR_WINDOW_NS, "left")
+        hi = np.searchsorted(t, exposure_ns + SENSOR_WINDOW_NS, "right")
+        seen = set(label[lo:hi].tolist())
+        if len(seen) != 1:
+            ambiguous += 1
+        elif int(collision) not in seen:
+            wrong += 1
+    return wrong, ambiguous
 
 
 def _metadata(path: Path) -> dict[str, dict[str, str]]:
@@ -367,9 +407,10 @@ def test_fault_matrix(tmp_path: Path) -> None:
         assert row["missing_from_dataset"] == 0, row
         assert row["damaged"] == row["damaged_logged"] == row["damaged_inspect"], row
         assert row["matched_wrongly"] == 0, row
-        # 0-1 frame per flight is seen clearly on the wrong side (open point in reliability.md)
-        total = int(str(row["labels_agree"]).split("/")[1])
-        assert int(str(row["labels_wrong"])) <= max(1, 0.02 * total), row
+        assert row["labels_wrong"] == 0, row
+        # most intact frames get matched (a matcher that gives up would pass everything else)
+        recorded = int(str(row["recorded"]))
+        assert recorded < 30 or int(str(row["matched"])) >= 0.3 * recorded, row
         assert int(str(row["recorded"])) >= 0.5 * int(str(row["sent"])), row
         for what, got, least in row["_checks"]:  # type: ignore[attr-defined]
             assert got >= least, (row["fault"], what, got, least)
