@@ -19,8 +19,6 @@ from __future__ import annotations
 
 import math
 import os
-import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -33,6 +31,7 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from collector import emulated  # noqa: E402
 from collector.sync import SyncConfig, synchronise  # noqa: E402
 from collector.sync_io import config_for, read_matches, read_recording  # noqa: E402
 from collector.sync_match import (  # noqa: E402
@@ -109,31 +108,25 @@ def run_acquisition(
     work: Path, name: str, scenario: str, duration_s: float, time_scale: float, faults: list[str]
 ) -> tuple[Path, Path]:
     """emulate + record one acquisition through the real sockets; returns (mcap, truth dir)."""
-    truth = work / f"{name}-truth"
-    exe = str(Path(sys.executable).with_name("dronet-collect"))
     fault_args = [a for f in faults for a in ("--fault", f)]
-    emulator = subprocess.Popen(
-        [exe, "emulate", "--scenario", scenario, "--duration", str(duration_s),
-         "--time-scale", str(time_scale), "--radio-port", "0", "--camera-port", "0",
-         "--truth", str(truth), *fault_args],
-        stdout=subprocess.PIPE, text=True,
+    emulator = emulated.start_emulator(
+        ["--scenario", scenario, "--duration", str(duration_s), "--time-scale", str(time_scale),
+         *fault_args],
+        work / f"{name}-truth", work / f"{name}.emulator.log",
     )  # fmt: skip
     try:
-        assert emulator.stdout is not None
-        ready = emulator.stdout.readline().split()
-        uris = dict(part.split("=", 1) for part in ready[2:])
-        recorder = subprocess.run(
-            [exe, "record", "--radio", uris["radio"], "--camera", uris["camera"],
-             "--out", str(work), "--name", name, "--duration", str(duration_s / time_scale + 2),
+        recorder = emulated.start_recorder(
+            emulator, work,
+            ["--name", name, "--duration", str(duration_s / time_scale + 2),
              "--meta", f"emulator.time_scale={time_scale}",
              "--meta", f"emulator.scenario={scenario}"],
-            capture_output=True, text=True, check=False,
         )  # fmt: skip
+        _out, err = recorder.communicate()
         if recorder.returncode != 0:
-            raise RuntimeError(f"record failed: {recorder.stderr[-2000:]}")
+            raise RuntimeError(f"record failed: {err[-2000:]}")
     finally:
-        emulator.send_signal(signal.SIGINT)
-        emulator.wait(timeout=60)
+        emulator.stop()
+    truth = emulator.truth
     return work / f"{name}.mcap", truth
 
 
