@@ -21,6 +21,7 @@ import select
 import selectors
 import socket
 import struct
+import sys
 import time
 from collections import Counter
 from collections.abc import Callable
@@ -39,6 +40,7 @@ from schemas.wire import JPEG_EOI
 
 LOOPBACK = "127.0.0.1"
 MAX_SLEEP_S = 0.02
+LAG_WARN_NS = 200_000_000  # simulated: writes this late mean the loop could not keep up
 MAX_CLIENT_BACKLOG_BYTES = 8 << 20  # a client this far behind is considered gone
 STRADDLE_PAUSE_S = 0.004  # soi_straddle: wall pause between FF and D8 (the reader wakes up)
 BAD_HEADER_BYTES = 306  # a restarted NINA stores the first packet it gets as the header
@@ -116,6 +118,7 @@ class Emulator:
             ),
         )
         self.injected: Counter[str] = Counter()
+        self.max_lag_ns = 0  # simulated ns: how late the latest-sent write went out
         self._rst_at_ns = _at_ns(faults.tcp_rst_s)
         self._silent_from_ns = _at_ns(faults.tcp_silent_s)
         self._silent_until_ns = self._silent_from_ns + faults.tcp_silent_ms * 1_000_000
@@ -218,6 +221,14 @@ class Emulator:
                     self._on_ready(key.data)
         finally:
             self.close()
+        if self.max_lag_ns > LAG_WARN_NS:
+            # frames left late and in bursts: a recorder's sync may rightly refuse to match them
+            lag_ms = self.max_lag_ns / self.config.time_scale / 1e6
+            print(
+                f"emulator: fell up to {lag_ms:.0f} ms (wall) behind its schedule; the machine "
+                "was too busy for this --time-scale",
+                file=sys.stderr,
+            )
         if self.config.truth_dir is not None:
             write_truth(
                 self.config.truth_dir, self.truth.frames, self.truth.samples, dict(self.injected)
@@ -276,6 +287,7 @@ class Emulator:
         # one frame rendered per loop turn: an emulator behind on a loaded box still answers
         # cflib (a starved UDP handshake never completes) between two renders
         for write in self.gap8.pop_due(now, max_captures=1):
+            self.max_lag_ns = max(self.max_lag_ns, now - write.t_ns)
             self._deliver(write)
 
     def _after_nina_drop(self, now: int) -> None:
