@@ -16,9 +16,12 @@ Bound (same run, one core): ``cv2.imdecode`` of every original JPEG + ``cv2.imen
 200x200 crop, timed on the 9 unique recordings and scaled by each one's replica count (the
 replicas are the same bytes). It is timed right before and right after the build and the two
 are averaged (both printed), so a machine whose load changes during the run moves the bound
-with the build. Build throughput = input frames / build wall time, compared with
-that bound on 1 core and on 2 (the build runs 2 processes). bench_build.py (the build stage's
-own benchmark) measures the same ratio on small synthetic inputs.
+with the build. A last row gives CPU time per input frame (a 1-worker build of 36 replicas in
+this process against the bound, both by ``time.process_time``): what the build costs, which a
+shared machine's load moves much less than the wall-time ratio. Build throughput = input
+frames / build wall time, compared with that bound on 1 core and on 2 (the build runs 2
+processes). bench_build.py (the build stage's own benchmark) measures the same ratio on small
+synthetic inputs.
 
     .venv/bin/python benchmarks/bench_build_scale.py            # ~3 min the first time
     .venv/bin/python benchmarks/bench_build_scale.py --quick    # smoke: 12 acquisitions
@@ -34,12 +37,15 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import cv2
 import numpy as np
 from _flights import CACHE, DRONET, write_result
 
+from labeling.build import build_dataset
+from labeling.config import BuildConfig
 from labeling.load import iter_jpegs, load_acquisition
 
 N_ACQUISITIONS = 301
@@ -48,6 +54,7 @@ SEED_DURATION_S = 22.0  # x 10 frame/s x 301 ~ 66 000 frames
 SEED_TIME_SCALE = 2.0  # the demo's 4x loses frames when the machine is busy (emulator-bound)
 TARGET_S = 120.0
 TARGET_RATIO = 0.7
+CPU_SAMPLE = 36  # acquisitions of the CPU-time figure (a 1-worker build in this process)
 SEED_DIR = CACHE / "seed-demo"
 
 
@@ -94,7 +101,9 @@ def replicate(seeds: list[Path], n: int) -> tuple[Path, list[int]]:
     return sessions, counts
 
 
-def bound_seconds(seeds: list[Path], counts: list[int]) -> tuple[float, int]:
+def bound_seconds(
+    seeds: list[Path], counts: list[int], clock: Callable[[], float] = time.perf_counter
+) -> tuple[float, int]:
     """Single-core cv2 decode + 200x200 encode time of every frame of the replicated set."""
     cv2.setNumThreads(1)
     total_s, total_frames = 0.0, 0
@@ -102,14 +111,29 @@ def bound_seconds(seeds: list[Path], counts: list[int]) -> tuple[float, int]:
         acq = load_acquisition(seed)
         log_times = dict(zip(acq.frames["frame_seq"], acq.frames["host_receive_ns"], strict=True))
         jpegs = [jpeg for _, jpeg in iter_jpegs(seed, log_times)]
-        start = time.perf_counter()
+        start = clock()
         for jpeg in jpegs:
             image = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE)
             ok, _ = cv2.imencode(".jpg", np.ascontiguousarray(image[22:222, 62:262]))
             assert ok
-        total_s += (time.perf_counter() - start) * count
+        total_s += (clock() - start) * count
         total_frames += len(jpegs) * count
     return total_s, total_frames
+
+
+def cpu_per_frame(seeds: list[Path]) -> tuple[float, float, int]:
+    """(build, bound) CPU seconds per input frame on CPU_SAMPLE replicas: the build with 1
+    worker in this process, timed by ``time.process_time``, which a busy machine inflates far
+    less than wall time; the same frames' codec bound by the same clock."""
+    sessions, counts = replicate(seeds, CPU_SAMPLE)
+    with tempfile.TemporaryDirectory(dir=CACHE, prefix="build-cpu-") as tmp:
+        start = time.process_time()
+        build_dataset(sessions, Path(tmp) / "ds", BuildConfig(), workers=1, show_progress=False)
+        build_cpu = time.process_time() - start
+        manifest = json.loads((Path(tmp) / "ds" / "manifest.json").read_text())
+    frames = sum(int(entry["frames_recorded"]) for entry in manifest["inputs"])
+    bound_cpu, bound_frames = bound_seconds(seeds, counts, time.process_time)
+    return build_cpu / frames, bound_cpu / bound_frames, frames
 
 
 def main() -> None:
@@ -164,6 +188,13 @@ def main() -> None:
     )
     if args.quick:
         return
+    build_cpu, bound_cpu, cpu_frames = cpu_per_frame(seeds)
+    print(
+        f"| CPU per input frame, build with 1 worker ({CPU_SAMPLE} acquisitions, "
+        f"{cpu_frames:,} frames, `process_time`) | {build_cpu * 1e3:.3f} ms | codec bound: "
+        f"{bound_cpu * 1e3:.3f} ms | {bound_cpu / build_cpu:.2f}x (2 processes at most "
+        f"{2 * bound_cpu / build_cpu:.2f}x) | |"
+    )
     write_result(
         "build_scale",
         {
@@ -179,6 +210,8 @@ def main() -> None:
             "bound_frames_per_s_after": bound_frames / after_s,
             "ratio_1core": build_fps / bound_fps,
             "ratio_2core": build_fps / (2 * bound_fps),
+            "cpu_ms_per_frame_build_1worker": build_cpu * 1e3,
+            "cpu_ms_per_frame_bound": bound_cpu * 1e3,
         },
     )
 
