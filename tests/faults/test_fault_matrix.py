@@ -173,19 +173,31 @@ class Flight:
 def _fly(root: Path, index: int, name: str) -> Flight:
     """One flight; flown again (once) when the recorder came up after the timed faults."""
     timed = any("_s=" in f for f in FAULTS[name])
-    flight, up_sim_s = _fly_once(root / "try1", index, name)
+    flight, up_sim_s, behind = _fly_once(root / "try1", index, name)
     if timed and up_sim_s >= AT - 2:
         print(f"\n{name}: the recorder was up only at {up_sim_s:.1f} s (simulated); again")
-        flight, up_sim_s = _fly_once(root / "try2", index, name)
+        flight, up_sim_s, behind = _fly_once(root / "try2", index, name)
+    elif behind and _matched_share(flight.path) < 0.3:
+        # the emulator says it fell behind its schedule (frames left late, in bursts): the
+        # sync rightly refuses most matches; that is the box, not the product
+        print(f"\n{name}: the emulator fell behind ({behind.strip()}); again")
+        flight, up_sim_s, behind = _fly_once(root / "try2", index, name)
     # a timed fault must happen while recording (else its row proves nothing)
     assert not timed or up_sim_s < AT - 2, (name, up_sim_s)
     return flight
 
 
-def _fly_once(root: Path, index: int, name: str) -> tuple[Flight, float]:
+def _matched_share(path: Path) -> float:
+    messages = _messages(path)
+    matched = sum(bool(json.loads(d)["matched"]) for _t, d in messages.get(topics.SYNC_MATCH, []))
+    return matched / max(1, len(messages.get(topics.CAMERA_IMAGE, [])))
+
+
+def _fly_once(root: Path, index: int, name: str) -> tuple[Flight, float, str]:
     """Emulate (no --duration: it runs until SIGINT) and record; end the flight once it has
     lasted FLIGHT_S simulated seconds and the recorder has been up RECORD_S wall seconds.
-    Also returns the latest simulated second at which the recorder can have come up."""
+    Also returns the latest simulated second at which the recorder can have come up, and the
+    emulator's "fell behind" line ("" when it kept its schedule)."""
     acquisition = f"f{index:02d}"
     tmp = root / acquisition
     switches = [a for f in FAULTS[name] for a in ("--fault", f)]
@@ -220,7 +232,8 @@ def _fly_once(root: Path, index: int, name: str) -> tuple[Flight, float]:
             STARTING.release()
     assert recorder.returncode == 0, (name, err)
     path = root / "sessions" / f"{acquisition}.mcap"
-    return Flight(name, acquisition, path, emulator.truth), up_sim_s
+    behind = [ln for ln in emulator.log_tail().splitlines() if "fell up to" in ln]
+    return Flight(name, acquisition, path, emulator.truth), up_sim_s, "".join(behind[-1:])
 
 
 def _inspect(path: Path) -> dict[str, int]:
