@@ -19,8 +19,10 @@ packet against the started blocks first (:func:`check_log_packet`): every bad pa
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import re
+import socket
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -37,6 +39,7 @@ from schemas.wire import LogBlockSpec
 
 BACKOFF_START_S = 0.2
 BACKOFF_MAX_S = 2.0
+UDP_RECEIVE_BUFFER_BYTES = 4 << 20  # asked for; the kernel grants up to rmem_max
 HANDSHAKE_STALL_S = 3.0  # no packet for this long during the TOC download: start over
 ZERO_TICK_WARN_S = 3.0  # log ticks all 0 this long: the GPIO sync has not happened
 BAD_PACKET_LINES = 50  # bad log packets reported one by one; after that every 100th
@@ -93,6 +96,16 @@ def _init_drivers() -> None:
             _drivers_initialised = True
 
 
+def _widen_receive_buffer(link: object) -> None:
+    """Ask for a larger receive buffer on a UDP link's socket (cflib keeps the kernel default,
+    ~200 KB: 80 ms of log packets at 15x the paper's rate, so one GIL stall of the recorder
+    dropped samples). The kernel caps it at net.core.rmem_max; radio links have no socket."""
+    sock = getattr(link, "socket", None)
+    if isinstance(sock, socket.socket):
+        with contextlib.suppress(OSError):
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RECEIVE_BUFFER_BYTES)
+
+
 def _cause(message: str) -> str:
     """The useful line of a cflib link error ("[Errno 111] Connection refused")."""
     found = _CAUSE.search(message)
@@ -132,6 +145,7 @@ class _Link:
         reply would hang it for ever, so a fresh attempt is the only way on)."""
         self._last_packet_s = time.monotonic()
         self.cf.open_link(self.uri)
+        _widen_receive_buffer(self.cf.link)
         deadline = time.monotonic() + timeout_s
         while not self.connected.is_set() and not self.ended.is_set():
             now = time.monotonic()

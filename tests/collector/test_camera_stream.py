@@ -272,3 +272,32 @@ def test_frames_merged_by_nina_never_pass_as_images(seed: int) -> None:
     assert len(images) > 20
     assert decoder.counters.merged > 0
     assert [crc for crc in images if crc not in encoded] == []  # no image the GAP8 never made
+
+
+def test_a_decoder_that_is_behind_walks_only_suspect_frames_and_still_catches_a_truncation() -> (
+    None
+):
+    jpeg = random_jpeg(np.random.default_rng(5))
+    header, entropy = split_jpeg(jpeg)
+    ticks = [100 + 7 * i for i in range(12)]
+    writes = [header, *stream_writes([jpeg] * 12, ticks, NinaOrder.A)]
+    decoder = StreamDecoder()
+    decoder.walk_all = False  # what the camera client sets when decoding lags the socket
+    frames: list[DecodedFrame] = []
+    for i, data in enumerate(writes):
+        frames += decoder.feed(data, host_receive_ns=i)
+    assert [f.status for f in frames] == [FrameStatus.OK] * 12
+    assert 0 < decoder.counters.unwalked < 12  # the first frames (learning) are walked
+    # a scan cut to 60 % (an overflowed encoder buffer) with an intact footer: OpenCV takes
+    # it; the size is off the running mean, so the Huffman walk runs and flags it
+    cut = header + entropy[: len(entropy) * 6 // 10] + b"\xff\xd9"
+    for data in stream_writes([cut], [ticks[-1] + 7], NinaOrder.A):
+        frames += decoder.feed(data, host_receive_ns=99)
+    truncated = frames[-1]
+    assert truncated.status is FrameStatus.TRUNCATED
+    decoder.walk_all = True
+    before = decoder.counters.unwalked
+    for data in stream_writes([jpeg], [ticks[-1] + 14], NinaOrder.A):
+        frames += decoder.feed(data, host_receive_ns=100)
+    last = frames[-1]
+    assert last.status is FrameStatus.OK and decoder.counters.unwalked == before
