@@ -44,6 +44,7 @@ def bound_fps(sessions: Path) -> tuple[float, int]:
     start = time.perf_counter_ns()
     for jpeg in jpegs:
         image = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE)
+        assert image is not None
         ok, _ = cv2.imencode(".jpg", np.ascontiguousarray(image[44:244, 62:262]))
         assert ok
     seconds = (time.perf_counter_ns() - start) / 1e9

@@ -114,6 +114,7 @@ def bound_seconds(
         start = clock()
         for jpeg in jpegs:
             image = cv2.imdecode(np.frombuffer(jpeg, np.uint8), cv2.IMREAD_GRAYSCALE)
+            assert image is not None
             ok, _ = cv2.imencode(".jpg", np.ascontiguousarray(image[22:222, 62:262]))
             assert ok
         total_s += (clock() - start) * count

@@ -75,7 +75,8 @@ def main() -> None:
     parser.add_argument("--sim-s", type=float, default=30.0, help="simulated s per scale")
     parser.add_argument("--cpu-s", type=float, default=15.0, help="wall s of the 1x CPU window")
     args = parser.parse_args()
-    sim_s, cpu_s, scales = args.sim_s, args.cpu_s, SCALES
+    scales: tuple[int, ...] = SCALES
+    sim_s, cpu_s = args.sim_s, args.cpu_s
     if args.quick:
         sim_s, cpu_s, scales = 3.0, 2.0, (10, 20)
     tmp = Path(tempfile.mkdtemp(prefix="bench-headroom-"))

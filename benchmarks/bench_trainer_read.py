@@ -28,9 +28,9 @@ The pixels rows read ~6x the bytes of the JPEG rows (see the sizes printed).
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import subprocess
-import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import Executor, ProcessPoolExecutor, ThreadPoolExecutor
@@ -145,8 +145,10 @@ def main() -> None:
     ]
     for label, ours_dataset, threads, make_pulp in variants:
         pulp_pool = make_pulp()
-        pulp_fps, n_pulp = best_rate(lambda p=pulp_pool: read_pulp(pulp, p), repeats)
-        ours_fps, n_ours = best_rate(lambda d=ours_dataset, t=threads: read_parquet(d, t), repeats)
+        pulp_fps, n_pulp = best_rate(functools.partial(read_pulp, pulp, pulp_pool), repeats)
+        ours_fps, n_ours = best_rate(
+            functools.partial(read_parquet, ours_dataset, threads), repeats
+        )
         if pulp_pool is not None:
             pulp_pool.shutdown()
         if n_pulp != n_ours:
@@ -189,4 +191,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -51,18 +51,18 @@ def rewrite(
                 channel_ids[channel.id] = writer.register_channel(
                     channel.topic, channel.message_encoding, schema_ids[schema.id]
                 )
-            data = message.data if transform is None else transform(channel.topic, message.data)
-            if data is not None:
+            payload = message.data if transform is None else transform(channel.topic, message.data)
+            if payload is not None:
                 writer.add_message(
                     channel_ids[channel.id],
                     message.log_time,
-                    data,
+                    payload,
                     message.publish_time,
                     message.sequence,
                 )
         for record in reader.iter_metadata():
             writer.add_metadata(record.name, dict(record.metadata))
-        writer.finish()
+        writer.finish()  # type: ignore[no-untyped-call]
 
 
 def huge_jpeg(height: int = 65_000, width: int = 65_000) -> bytes:
@@ -141,7 +141,7 @@ def write_other_tool(path: Path) -> None:
         for i in range(50):
             t = 1_700_000_000_000_000_000 + i * 10_000_000
             writer.add_message(channel, t, json.dumps({"linear": i}).encode(), t)
-        writer.finish()
+        writer.finish()  # type: ignore[no-untyped-call]
 
 
 def write_corpus(directory: Path) -> dict[str, Path]:

@@ -21,6 +21,7 @@ import time
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 import pandas as pd
@@ -155,7 +156,7 @@ def _check_kill(
 def test_kill_9_of_the_recorder_at_random_moments_loses_at_most_2_s(tmp_path: Path) -> None:
     """KILLS recorders, LANES emulators at a time (~40 s wall): each recorder start costs ~1.5 s
     (imports; the cflib connect to the emulator takes ~50 ms), so lanes run side by side."""
-    seed = int(np.random.SeedSequence().entropy % 2**32)
+    seed = cast(int, np.random.SeedSequence().entropy) % 2**32
     moments = np.random.default_rng(seed).uniform(*KILL_AFTER_S, KILLS).round(2).tolist()
     print(f"kill -9 moments (s after the .part appeared): {moments} (seed {seed})")
     with ThreadPoolExecutor(LANES) as pool:

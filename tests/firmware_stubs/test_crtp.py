@@ -34,7 +34,8 @@ def stm32() -> Stm32:
 
 def test_connect_sequence_replies() -> None:
     s = stm32()
-    assert s.handle(b"\xff", PEER, 0, 0) == [b"\xff"] and s.peer is None  # scan probe
+    peer_before = s.peer
+    assert s.handle(b"\xff", PEER, 0, 0) == [b"\xff"] and peer_before is None  # scan probe
     # LINKCTRL source -> F1 + magic string padded to 30 bytes
     assert s.handle(b"\xfd\x00", PEER, 0, 0) == [b"\xf1Bitcraze Crazyflie" + b"\0" * 12]
     assert s.peer == PEER

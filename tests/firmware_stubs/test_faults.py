@@ -9,6 +9,7 @@ import threading
 import zlib
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from typing import Any, cast
 
 import numpy as np
 import pytest
@@ -93,7 +94,7 @@ def _log_packets(emu: Emulator, seconds: float) -> list[bytes]:
     return got
 
 
-def _keys(rows: list[dict[str, object]]) -> list[tuple[int, int]]:
+def _keys(rows: list[dict[str, Any]]) -> list[tuple[int, int]]:
     return [(int(r["tick"]) & 0xFFFFFF, int(r["range.front"])) for r in rows]
 
 
@@ -106,7 +107,7 @@ def _wire_keys(packets: list[bytes]) -> list[tuple[int, int]]:
 def test_radio_faults_touch_logdata_only_and_the_truth_says_what_was_sent(fault: str) -> None:
     with running(fault) as emu:
         packets = _log_packets(emu, 1.0)
-    rows = emu.truth.samples
+    rows: list[dict[str, Any]] = emu.truth.samples
     assert len(packets) > 50  # ~300 on an idle box (100 Hz, 3 blocks); fewer on a loaded one
     # what arrived is what the truth says was sent, in order (a busy test client may miss a
     # few datagrams from a full receive buffer: allow that, never anything unsent)
@@ -128,7 +129,7 @@ def test_radio_faults_touch_logdata_only_and_the_truth_says_what_was_sent(fault:
 def test_stm32_reboot_starts_a_new_epoch_from_tick_0() -> None:
     with running("stm32_reboot_s=2.0", time_scale=2.0) as emu:  # silent 300 ms, pulse at 600
         _log_packets(emu, 1.6)
-    rows = emu.truth.samples
+    rows: list[dict[str, Any]] = emu.truth.samples
     epochs = [int(r["epoch"]) for r in rows]
     assert epochs[0] == 0 and epochs[-1] == 1
     after = [r for r in rows if r["epoch"] == 1]
@@ -151,6 +152,7 @@ def test_tcp_close_mid_frame_then_reconnect(
     truth = pd.read_parquet(emu.truth / "frames.parquet").set_index("jpeg_crc32")
     assert len(first) >= 5 and len(second) >= 3
     exposure = [
-        [truth.loc[zlib.crc32(f.jpeg), "exposure_ns"] for f in run] for run in (first, second)
+        [cast(float, truth.loc[zlib.crc32(f.jpeg), "exposure_ns"]) for f in run]
+        for run in (first, second)
     ]
     assert max(exposure[0]) < 2.0e9 < min(exposure[1])  # the close ended the first stream

@@ -12,8 +12,9 @@ from firmware_stubs.jpeg import encode_gap8, split_chunks
 
 def _frame(seed: int) -> np.ndarray:
     rng = np.random.default_rng(seed)
-    base = cv2.resize(rng.integers(0, 255, (31, 41), dtype=np.uint8), (324, 244))
-    return np.clip(base.astype(np.int16) + rng.integers(-8, 8, base.shape), 0, 255).astype(np.uint8)
+    base: np.ndarray = cv2.resize(rng.integers(0, 255, (31, 41), dtype=np.uint8), (324, 244))
+    noisy: np.ndarray = np.clip(base.astype(np.int16) + rng.integers(-8, 8, base.shape), 0, 255)
+    return noisy.astype(np.uint8)
 
 
 def test_header_is_306_bytes_in_the_gap8_layout() -> None:
@@ -35,6 +36,7 @@ def test_header_is_constant_and_frames_decode_to_244x324() -> None:
     for enc, src in ((a, _frame(1)), (b, _frame(2))):
         assert b"\xff\xd8" not in enc.entropy and b"\xff\xd9" not in enc.entropy
         image = cv2.imdecode(np.frombuffer(enc.to_jpeg(), np.uint8), cv2.IMREAD_UNCHANGED)
+        assert image is not None
         assert image.shape == (244, 324) and image.dtype == np.uint8
         assert np.abs(image.astype(int) - src).mean() < 6  # it is the same picture
 

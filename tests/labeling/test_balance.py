@@ -21,7 +21,9 @@ def test_zero_share_after_matches_the_target(
     n_nonzero: int, n_zero: int, target: float, seed: int
 ) -> None:
     rng = np.random.default_rng(seed)
-    yaw = rng.permutation(np.r_[rng.uniform(0.01, 1, n_nonzero), np.zeros(n_zero)])
+    yaw = rng.permutation(np.r_[rng.uniform(0.01, 1, n_nonzero), np.zeros(n_zero)]).astype(
+        np.float64
+    )
     keep, report = balance_zero_yaw(
         yaw, BalanceConfig(target_zero_share=target), rng=np.random.default_rng(seed)
     )

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
+from typing import Any, cast
 
 import duckdb
 import numpy as np
@@ -24,6 +25,12 @@ from tests.fixtures.mcap_factory import truncate, write_acquisition, write_sessi
 
 runner = CliRunner()
 NO_BALANCE = BuildConfig(balance=BalanceConfig(remove_fraction=0.0))
+
+
+def _sql(query: str) -> list[tuple[Any, ...]]:
+    relation = duckdb.sql(query)
+    assert relation is not None
+    return relation.fetchall()
 
 
 @pytest.fixture(scope="module")
@@ -74,7 +81,7 @@ def test_augmented_rows_only_in_train_and_200x200(dataset: Path) -> None:
     assert set(augmented["split"].astype(str)) == {"train"}
     assert (augmented["width"] == 200).all() and (augmented["height"] == 200).all()
     for row in augmented.head(10).itertuples():
-        assert decode_gray(row.image).shape == (200, 200)
+        assert decode_gray(cast(bytes, row.image)).shape == (200, 200)
     originals = table[table["augmentation"].isna()]
     assert originals["source_frame_seq"].isna().all()
     assert (originals["width"] == 324).all() and (originals["height"] == 244).all()
@@ -85,8 +92,9 @@ def test_augmented_rows_record_params_and_flip_negates_yaw(dataset: Path) -> Non
     originals = table[table["augmentation"].isna()].set_index(["acquisition_id", "frame_seq"])
     augmented = table[table["augmentation"].notna()]
     for row in augmented.itertuples():
-        params = json.loads(row.augmentation)
-        source = originals.loc[(row.acquisition_id, row.source_frame_seq)]
+        params = json.loads(cast(str, row.augmentation))
+        key = (cast(str, row.acquisition_id), cast(int, row.source_frame_seq))
+        source = cast(pd.Series, originals.loc[key])
         expected = -source["yaw_rate"] if params["flip"] else source["yaw_rate"]
         assert row.yaw_rate == expected
         assert row.collision == source["collision"]
@@ -121,14 +129,12 @@ def test_three_readers_agree(dataset: Path) -> None:
     polars_counts = frame.group_by("split").len().collect()
     assert dict(zip(polars_counts["split"], polars_counts["len"], strict=True)) == by_split
     glob = str(dataset / "data" / "*" / "*.parquet")
-    ((count,),) = duckdb.sql(
-        f"select count(*) from read_parquet('{glob}', hive_partitioning = true)"
-    ).fetchall()
+    ((count,),) = _sql(f"select count(*) from read_parquet('{glob}', hive_partitioning = true)")
     assert count == n
-    splits = duckdb.sql(
+    splits = _sql(
         f"select split, count(*) from read_parquet('{glob}', hive_partitioning = true) "
         "group by split"
-    ).fetchall()
+    )
     assert dict(splits) == by_split
 
 

@@ -74,7 +74,7 @@ def test_jpegs_stream_and_random_access_agree(tmp_path: Path) -> None:
         for seq in (0, 7, 11):
             assert reader.get(seq) == streamed[seq]
     image = cv2.imdecode(np.frombuffer(streamed[3], np.uint8), cv2.IMREAD_GRAYSCALE)
-    assert image.shape == (244, 324)
+    assert image is not None and image.shape == (244, 324)
 
 
 def test_fixture_images_decode_with_the_generic_protobuf_decoder(tmp_path: Path) -> None:
