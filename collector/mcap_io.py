@@ -42,6 +42,8 @@ OWN_CHUNK_TOPICS = (topic_names.CAMERA_IMAGE,)  # written in chunks of their own
 LIBRARY = f"dronet-collect/{__version__}"
 # What the mcap readers raise on a damaged file (CRCValidationError is a ValueError).
 READ_ERRORS = (McapError, struct.error, ValueError, zstandard.ZstdError, EOFError, IndexError)
+# One message as McapSink holds it back: (channel_id, log_time_ns, data, publish_time_ns, sequence)
+_Message = tuple[int, int, bytes, int, int]
 
 
 class McapSink:
@@ -64,8 +66,7 @@ class McapSink:
         self._chunk_size_bytes = chunk_size_bytes
         self._own_chunk_topics = frozenset(own_chunk_topics)
         self._own_chunk_ids: set[int] = set()
-        # held-back messages of the own-chunk topics: (channel_id, log_time, data, publish, seq)
-        self._held: list[tuple[int, int, bytes, int, int]] = []
+        self._held: list[_Message] = []  # held-back messages of the own-chunk topics
         self._held_bytes = 0
         self._clock_ns = clock_ns
         self._flush_interval_ns = flush_interval_ns
@@ -137,21 +138,26 @@ class McapSink:
             self._sequence[channel_id] = sequence + 1
         self.message_count += 1
         self._unflushed += 1
+        message = (channel_id, log_time_ns, data, publish_time_ns, sequence)
         if channel_id in self._own_chunk_ids:
-            self._held.append((channel_id, log_time_ns, data, publish_time_ns, sequence))
+            self._held.append(message)
             self._held_bytes += len(data)
             if self._held_bytes >= self._chunk_size_bytes:
                 self.flush()
                 return
         else:
-            self._writer.add_message(
-                channel_id=channel_id,
-                log_time=log_time_ns,
-                data=data,
-                publish_time=publish_time_ns,
-                sequence=sequence,
-            )
+            self._add(message)
         self.maybe_flush()
+
+    def _add(self, message: _Message) -> None:
+        channel_id, log_time_ns, data, publish_time_ns, sequence = message
+        self._writer.add_message(
+            channel_id=channel_id,
+            log_time=log_time_ns,
+            data=data,
+            publish_time=publish_time_ns,
+            sequence=sequence,
+        )
 
     def add_metadata(self, name: str, record: Mapping[str, str]) -> None:
         self._writer.add_metadata(name, dict(record))
@@ -168,14 +174,8 @@ class McapSink:
         own, and flush the Python buffer to the OS."""
         self._writer.flush()  # type: ignore[no-untyped-call] # closes the chunk in progress
         if self._held:
-            for channel_id, log_time, data, publish_time, sequence in self._held:
-                self._writer.add_message(
-                    channel_id=channel_id,
-                    log_time=log_time,
-                    data=data,
-                    publish_time=publish_time,
-                    sequence=sequence,
-                )
+            for message in self._held:
+                self._add(message)
             self._held.clear()
             self._held_bytes = 0
             self._writer.flush()  # type: ignore[no-untyped-call]

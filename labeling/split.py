@@ -18,7 +18,6 @@ Split codes: 0 train, 1 valid, 2 test, -1 dropped (a guard-gap frame).
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -41,40 +40,32 @@ class SplitFractions:
         return np.array([self.train, self.valid, self.test], dtype=np.float64)
 
 
-def _cost(
-    sizes: NDArray[np.float64],
-    bins: NDArray[np.float64],
-    targets: NDArray[np.float64],
-    bin_share: NDArray[np.float64],
-    fractions: NDArray[np.float64],
-    total: float,
-    require_all: bool,
-) -> float:
-    return float(
-        _costs(sizes[None], bins[None], targets, bin_share, fractions, total, require_all)[0]
-    )
+@dataclass(frozen=True, slots=True)
+class _Objective:
+    """What an assignment is judged against: the split targets and the label-bin shares."""
 
+    targets: NDArray[np.float64]  # frames per split wanted
+    bin_share: NDArray[np.float64]  # the whole dataset's share of each label bin
+    fractions: NDArray[np.float64]
+    total: float
+    require_all: bool  # an empty split with a positive fraction is (almost) never accepted
 
-def _costs(
-    sizes: NDArray[np.float64],
-    bins: NDArray[np.float64],
-    targets: NDArray[np.float64],
-    bin_share: NDArray[np.float64],
-    fractions: NDArray[np.float64],
-    total: float,
-    require_all: bool,
-) -> NDArray[np.float64]:
-    """The cost of ``k`` candidate assignments at once: sizes (k, 3), bins (k, 3, n_bins)."""
-    error = np.abs(sizes - targets) / total
-    size_term = np.sum(error**2, axis=-1) + 100.0 * np.sum(
-        np.maximum(error - SOFT_TOLERANCE, 0) ** 2, axis=-1
-    )
-    if require_all:  # an empty valid or test split is worse than skewed fractions
-        size_term = size_term + 1e3 * np.sum((sizes == 0) & (fractions > 0), axis=-1)
-    shares = bins / np.maximum(sizes, 1.0)[..., None]
-    strat_term = np.sum(fractions[:, None] * (shares - bin_share) ** 2, axis=(-2, -1))
-    result: NDArray[np.float64] = size_term + STRATIFY_WEIGHT * strat_term
-    return result
+    def costs(self, sizes: NDArray[np.float64], bins: NDArray[np.float64]) -> NDArray[np.float64]:
+        """The cost of ``k`` candidate assignments at once: sizes (k, 3), bins (k, 3, n_bins)."""
+        error = np.abs(sizes - self.targets) / self.total
+        size_term = np.sum(error**2, axis=-1) + 100.0 * np.sum(
+            np.maximum(error - SOFT_TOLERANCE, 0) ** 2, axis=-1
+        )
+        if self.require_all:  # an empty valid or test split is worse than skewed fractions
+            size_term = size_term + 1e3 * np.sum((sizes == 0) & (self.fractions > 0), axis=-1)
+        shares = bins / np.maximum(sizes, 1.0)[..., None]
+        strat_term = np.sum(self.fractions[:, None] * (shares - self.bin_share) ** 2, axis=(-2, -1))
+        result: NDArray[np.float64] = size_term + STRATIFY_WEIGHT * strat_term
+        return result
+
+    def cost(self, sizes: NDArray[np.float64], bins: NDArray[np.float64]) -> float:
+        """The cost of one assignment: sizes (3,), bins (3, n_bins)."""
+        return float(self.costs(sizes[None], bins[None])[0])
 
 
 def assign_acquisitions(
@@ -96,22 +87,13 @@ def assign_acquisitions(
     sizes = np.zeros(3)
     bins = np.zeros((3, counts.shape[1]))
 
-    require_all = n_acq >= int((f > 0).sum())
-
-    def cost() -> float:
-        return _cost(sizes, bins, targets, bin_share, f, total, require_all)
-
-    def costs(
-        trial_sizes: NDArray[np.float64], trial_bins: NDArray[np.float64]
-    ) -> NDArray[np.float64]:
-        return _costs(trial_sizes, trial_bins, targets, bin_share, f, total, require_all)
-
+    objective = _Objective(targets, bin_share, f, total, n_acq >= int((f > 0).sum()))
     for a in order:
         best, best_cost = 0, np.inf
         for s in np.flatnonzero(f > 0):
             sizes[s] += sizes_acq[a]
             bins[s] += counts[a]
-            c = cost()
+            c = objective.cost(sizes, bins)
             sizes[s] -= sizes_acq[a]
             bins[s] -= counts[a]
             if c < best_cost - 1e-15:
@@ -120,7 +102,7 @@ def assign_acquisitions(
         sizes[best] += sizes_acq[a]
         bins[best] += counts[a]
     for _ in range(_MAX_PASSES):
-        if not _improve(code, counts, sizes_acq, sizes, bins, f, cost, costs):
+        if not _improve(code, counts, sizes_acq, sizes, bins, objective):
             break
     return code
 
@@ -131,13 +113,15 @@ def _improve(
     sizes_acq: NDArray[np.float64],
     sizes: NDArray[np.float64],
     bins: NDArray[np.float64],
-    f: NDArray[np.float64],
-    cost: Callable[[], float],
-    costs: Callable[[NDArray[np.float64], NDArray[np.float64]], NDArray[np.float64]],
+    objective: _Objective,
 ) -> bool:
     """One pass of single moves then pairwise swaps; True when anything improved."""
     improved = False
     n_acq = len(code)
+    f = objective.fractions
+
+    def cost() -> float:
+        return objective.cost(sizes, bins)
 
     def move(a: int, to: int) -> None:
         sizes[code[a]] -= sizes_acq[a]
@@ -178,7 +162,7 @@ def _improve(
             trial_bins = np.repeat(bins[None], cand.size, axis=0)
             trial_bins[rows, sa] += delta_bins
             trial_bins[rows, sb] -= delta_bins
-            better = np.flatnonzero(costs(trial_sizes, trial_bins) < current - 1e-12)
+            better = np.flatnonzero(objective.costs(trial_sizes, trial_bins) < current - 1e-12)
             if better.size == 0:
                 break
             b = int(cand[better[0]])
