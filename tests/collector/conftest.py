@@ -13,6 +13,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -62,6 +63,20 @@ def land(
     time.sleep(grace_s)
     recorder.send_signal(signal.SIGINT)
     return recorder.communicate(timeout=60)
+
+
+def inspect_json(path: Path) -> dict[str, Any]:
+    """What ``dronet-collect inspect PATH --json`` prints, parsed (the command must succeed)."""
+    proc = subprocess.run(
+        [DRONET, "inspect", str(path), "--json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    result: dict[str, Any] = json.loads(proc.stdout)
+    return result
 
 
 @contextmanager

@@ -32,6 +32,7 @@ from tests.collector.conftest import (
     DRONET,
     Emulator,
     flying,
+    inspect_json,
     land,
     read_with_node,
     start_emulator,
@@ -184,15 +185,7 @@ def test_a_second_independent_reader_agrees(
 @pytest.mark.slow
 def test_inspect_reports_the_rates(flight: tuple[Path, Emulator, str]) -> None:
     path, _emulator, _summary = flight
-    proc = subprocess.run(
-        [DRONET, "inspect", str(path), "--json"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    assert proc.returncode == 0, proc.stderr
-    rates = {t["topic"]: t["rate_hz"] for t in json.loads(proc.stdout)["topics"]}
+    rates = {t["topic"]: t["rate_hz"] for t in inspect_json(path)["topics"]}
     assert 8 <= rates[topics.CAMERA_IMAGE] <= 12
     assert 90 <= rates["/stm32/range"] <= 110
 
