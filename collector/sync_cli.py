@@ -12,7 +12,7 @@ from rich.progress import Progress
 from collector.errors import SyncError
 from collector.sync import SyncConfig, synchronise
 from collector.sync_io import config_for, read_recording, write_resynced
-from collector.sync_report import format_sync_quality, sync_quality
+from collector.sync_report import format_sync_quality, implausible_epochs, sync_quality
 
 app = typer.Typer()
 
@@ -72,6 +72,13 @@ def resync_command(
             base = replace(base, time_scale=time_scale)
         progress.update(task, description="matching")
         result = synchronise(recording.frames, recording.states, config_for(recording, base))
+        problem = implausible_epochs(
+            result.summary.state_epochs, result.summary.camera_epochs, recording.duration_ns()
+        )
+        if problem is not None:
+            raise SyncError(
+                f"{str(file)!r}: {problem}; the ticks are corrupt: pass the original recording"
+            )
         progress.update(task, description="writing")
         metadata = result.summary.to_metadata()
         write_resynced(file, target, result.matches, metadata)

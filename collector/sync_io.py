@@ -20,7 +20,7 @@ import numpy as np
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from google.protobuf.message import DecodeError
 from mcap.reader import make_reader
-from mcap.records import Channel, Message, Metadata
+from mcap.records import Channel, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, IndexType, Writer
 from numpy.typing import NDArray
@@ -76,6 +76,16 @@ class Recording:
     states: tuple[StateTable, ...]
     metadata: dict[str, dict[str, str]]
 
+    def duration_ns(self) -> int:
+        """Device ns from the first to the last message of the frames and log blocks."""
+        hosts = [t.host_ns for t in self.states if t.host_ns.size]
+        if self.frames.host_ns.size:
+            hosts.append(self.frames.host_ns)
+        if not hosts:
+            return 0
+        span = max(int(h.max()) for h in hosts) - min(int(h.min()) for h in hosts)
+        return round(span * self.time_scale())
+
     def time_scale(self) -> float:
         """The emulator's ``--time-scale`` (device ns per host ns); 1 for a real drone."""
         raw = self.metadata.get(topics.META_EMULATOR, {}).get("time_scale", "1")
@@ -110,7 +120,7 @@ def read_recording(
     """
     try:
         with path.open("rb") as stream:
-            return _read(stream, progress, image_motion)
+            return _read(stream, progress, image_motion, path)
     except OSError as err:
         raise RecordingError(f"cannot read {str(path)!r}: {err}") from err
     except READ_ERRORS as err:
@@ -120,24 +130,67 @@ def read_recording(
         ) from err
 
 
+def _not_json(constant: str) -> Any:
+    raise ValueError(f"{constant} is not JSON")
+
+
+def _strict_json(data: bytes, topic: str, sequence: int, path: Path) -> dict[str, Any]:
+    """One JSON message; NaN/Infinity (not JSON: the recorder writes null) or a non-object
+    is bad input."""
+    try:
+        doc = json.loads(data, parse_constant=_not_json)
+    except ValueError as err:
+        raise RecordingError(
+            f"{str(path)!r}: message {sequence} on {topic!r} is not valid JSON ({err}); "
+            "pass a recording written by `dronet-collect record`"
+        ) from err
+    if not isinstance(doc, dict):
+        raise RecordingError(
+            f"{str(path)!r}: message {sequence} on {topic!r} is not a JSON object; "
+            "pass a recording written by `dronet-collect record`"
+        )
+    return doc
+
+
+def _check_schema(
+    schema: Schema | None, topic: str, expected: Mapping[str, str], path: Path
+) -> None:
+    name = None if schema is None else schema.name
+    if name != expected[topic]:
+        raise RecordingError(
+            f"{str(path)!r}: channel {topic!r} has schema {name!r}, expected "
+            f"{expected[topic]!r}; pass a recording written by `dronet-collect record`"
+        )
+
+
 def _read(
-    stream: IO[bytes], progress: Callable[[int], None] | None, image_motion: bool
+    stream: IO[bytes], progress: Callable[[int], None] | None, image_motion: bool, path: Path
 ) -> Recording:
     reader = make_reader(stream)
     metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
     blocks = blocks_of(metadata)
     by_topic = {topics.log_block_topic(b.name): b for b in blocks}
+    # the schema each channel resync reads must name (DESIGN §4), as build checks its own
+    expected = {
+        topics.CAMERA_FRAME: topics.SCHEMA_CAMERA_FRAME,
+        topics.CAMERA_IMAGE: topics.SCHEMA_COMPRESSED_IMAGE,
+        **{topics.log_block_topic(b.name): topics.log_block_schema(b.name) for b in blocks},
+    }
+    checked: set[int] = set()
     frames: list[dict[str, Any]] = []
     images: dict[int, bytes] = {}
     rows: dict[str, list[dict[str, Any]]] = {b.name: [] for b in blocks}
     wanted = [topics.CAMERA_FRAME, *by_topic] + ([topics.CAMERA_IMAGE] if image_motion else [])
     count = 0
-    for _, channel, message in reader.iter_messages(topics=wanted, log_time_order=True):
+    for schema, channel, message in reader.iter_messages(topics=wanted, log_time_order=True):
         count += 1
         if progress is not None and count % 1000 == 0:
             progress(1000)
+        if channel.id not in checked:
+            _check_schema(schema, channel.topic, expected, path)
+            checked.add(channel.id)
         if channel.topic == topics.CAMERA_FRAME:
-            frames.append(json.loads(message.data))
+            frames.append(_strict_json(message.data, channel.topic, message.sequence, path))
         elif channel.topic == topics.CAMERA_IMAGE:
             try:
                 # by sequence (= the frame's seq): frames read in one burst share a log time
@@ -145,7 +198,8 @@ def _read(
             except DecodeError:
                 continue
         else:
-            rows[by_topic[channel.topic].name].append(json.loads(message.data))
+            doc = _strict_json(message.data, channel.topic, message.sequence, path)
+            rows[by_topic[channel.topic].name].append(doc)
     if not frames:
         raise SyncError(f"no {topics.CAMERA_FRAME!r} messages: nothing to match")
     frames.sort(key=lambda f: int(f["seq"]))

@@ -97,3 +97,28 @@ def residuals_ms(matches: Sequence[SyncMatch]) -> np.ndarray:
         [m.residual_ns / MS for m in matches if m.matched and m.residual_ns is not None],
         dtype=np.float64,
     )
+
+
+# A drone's tick goes back only when it reboots (an STM32 reset: a new log epoch; a GAP8 reset:
+# a new camera epoch). A reboot takes seconds (boot, link, sync pulse), so more epochs than
+# this over a recording mean ticks that go back on their own: corrupt input.
+EPOCH_ALLOWANCE = 2
+SECONDS_PER_EPOCH = 5.0
+
+
+def implausible_epochs(state_epochs: int, camera_epochs: int, duration_ns: int) -> str | None:
+    """What is wrong with a recording's tick streams, or None when they are plausible.
+
+    At most ``2 + duration / 5 s`` epochs per clock: ``implausible_epochs(2, 1, 14e9)`` is None
+    (a reboot), ``implausible_epochs(460, 1, 5e9)`` names the STM32 log ticks.
+    """
+    allowed = EPOCH_ALLOWANCE + int(max(duration_ns, 0) / 1e9 / SECONDS_PER_EPOCH)
+    seconds = max(duration_ns, 0) / 1e9
+    for what, epochs in (("STM32 log", state_epochs), ("camera frame", camera_epochs)):
+        if epochs > allowed:
+            return (
+                f"the {what} ticks went back {epochs - 1} times in {seconds:.1f} s "
+                f"({epochs} epochs; a tick goes back only when the drone reboots, so at most "
+                f"{allowed} are plausible)"
+            )
+    return None

@@ -115,6 +115,22 @@ def _backwards_ticks(doc: dict[str, object], n: int) -> None:
                 doc[key] = max(0, value - 50)
 
 
+def _reboot_after(ticks: int) -> Callable[[dict[str, object], int], None]:
+    """The STM32 reboots ``ticks`` after the first log tick: its ticks restart at 1, epoch 1."""
+    first: dict[str, int] = {}
+
+    def change(doc: dict[str, object], n: int) -> None:
+        raw = doc.get("tick_raw")
+        if not isinstance(raw, int):
+            return
+        start = first.setdefault("tick", raw) + ticks
+        if raw >= start:
+            doc["tick"] = doc["tick_raw"] = raw - start + 1
+            doc["epoch"] = 1
+
+    return change
+
+
 def _huge_images(topic: str, data: bytes) -> bytes:
     if topic != topics.CAMERA_IMAGE:
         return data
@@ -176,4 +192,5 @@ def write_corpus(directory: Path) -> dict[str, Path]:
         place("nonmonotonic_frames"),
         _json_field_change(topics.CAMERA_FRAME, _backwards_ticks),
     )
+    rewrite(good, place("rebooted"), _json_field_change(topics.STM32_PREFIX, _reboot_after(150)))
     return cases

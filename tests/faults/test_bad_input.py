@@ -20,6 +20,7 @@ import pytest
 from typer.testing import CliRunner, Result
 
 from collector.cli import app
+from collector.sync_report import implausible_epochs
 from tests.collector.conftest import (
     DRONET,
     start_emulator,
@@ -40,14 +41,22 @@ EXPECT: dict[str, dict[str, str]] = {
     "truncated": {"inspect": REJECT, "recover": ACCEPT, "resync": REJECT, "build": REJECT},
     # valid MCAP of another tool: inspect and recover read any MCAP; ours need our topics
     "other_tool": {"inspect": ACCEPT, "recover": ACCEPT, "resync": REJECT, "build": REJECT},
-    # renamed schemas over intact JSON: resync reads the JSON (reported in docs/reliability.md)
-    "wrong_schemas": {"inspect": ACCEPT, "recover": ACCEPT, "resync": ACCEPT, "build": REJECT},
-    # log blocks going back in tick: resync matches nothing rather than something wrong, and
-    # build reads the (intact) /sync/match of the file
-    "nonmonotonic_ticks": dict.fromkeys(COMMANDS, ACCEPT),
-    "nonmonotonic_frames": dict.fromkeys(COMMANDS, ACCEPT),
-    # NaN state values: resync writes null for them; build reads the intact /sync/match
-    "nan_values": dict.fromkeys(COMMANDS, ACCEPT),
+    # renamed schemas over intact JSON: not our recording (resync checks the schemas too)
+    "wrong_schemas": {"inspect": ACCEPT, "recover": ACCEPT, "resync": REJECT, "build": REJECT},
+    # ticks going back every other message (log blocks / camera frames): a drone's tick goes
+    # back only on a reboot, so resync refuses them; build reads the (intact) /sync/match
+    "nonmonotonic_ticks": {"inspect": ACCEPT, "recover": ACCEPT, "resync": REJECT, "build": ACCEPT},
+    "nonmonotonic_frames": {
+        "inspect": ACCEPT,
+        "recover": ACCEPT,
+        "resync": REJECT,
+        "build": ACCEPT,
+    },
+    # one STM32 reboot (log ticks restart near 0 once): a real drone's recording, resynced
+    "rebooted": dict.fromkeys(COMMANDS, ACCEPT),
+    # NaN tokens in the log blocks' JSON (not JSON; the recorder writes null): resync refuses
+    # them; build reads the intact /sync/match
+    "nan_values": {"inspect": ACCEPT, "recover": ACCEPT, "resync": REJECT, "build": ACCEPT},
     # NaN in /sync/match: no frame can be labelled, build refuses
     "nan_match": {"inspect": ACCEPT, "recover": ACCEPT, "resync": ACCEPT, "build": REJECT},
     # a 65000 x 65000 JPEG: resync skips its image motion, build refuses the recording
@@ -66,6 +75,15 @@ def _args(command: str, path: Path, out: Path) -> list[str]:
     if command == "build":
         return ["build", str(path.parent), "-o", str(out / "dataset"), "--no-progress"]
     return [command, str(path), "-o", str(out / "out.mcap")]
+
+
+# what the one error line of resync must say (besides the file's name)
+RESYNC_PROBLEM = {
+    "wrong_schemas": "has schema 'dronet.LogBlock.",
+    "nonmonotonic_ticks": "the STM32 log ticks went back",
+    "nonmonotonic_frames": "the camera frame ticks went back",
+    "nan_values": "NaN is not JSON",
+}
 
 
 def assert_one_line_exit_2(result: Result) -> None:
@@ -89,6 +107,9 @@ def test_bad_input_is_one_line_exit_2_and_nothing_partial(
     if EXPECT[case][command] == REJECT:
         assert_one_line_exit_2(result)
         assert not list(out.iterdir()), list(out.iterdir())  # nothing partial, no temp file
+        if command == "resync" and case in RESYNC_PROBLEM:
+            assert repr(str(path)) in result.stderr, result.stderr
+            assert RESYNC_PROBLEM[case] in result.stderr, result.stderr
     else:
         assert result.exit_code in (0, 3), (result.exit_code, result.output, result.exception)
         assert result.exception is None or isinstance(result.exception, SystemExit)
@@ -209,3 +230,17 @@ def test_record_to_a_read_only_or_full_disk_is_one_error_line(options: str, tmp_
         assert len(errors) == 1 and err.strip().splitlines()[-1] == errors[0], err
         assert not (out / "r.mcap").exists()
         assert {p.name for p in out.iterdir()} <= {"r.mcap.part"}
+
+
+def test_a_reboot_every_few_seconds_is_plausible_and_ticks_going_back_on_their_own_are_not() -> (
+    None
+):
+    assert implausible_epochs(2, 1, 5_000_000_000) is None  # one STM32 reboot in 5 s
+    assert implausible_epochs(1, 2, 5_000_000_000) is None  # one GAP8 reset
+    assert implausible_epochs(6, 6, 20_000_000_000) is None  # 2 + 20 s / 5 s
+    assert implausible_epochs(7, 1, 20_000_000_000) == (
+        "the STM32 log ticks went back 6 times in 20.0 s (7 epochs; a tick goes back only when "
+        "the drone reboots, so at most 6 are plausible)"
+    )
+    problem = implausible_epochs(1, 3, 1_000_000_000)
+    assert problem is not None and problem.startswith("the camera frame ticks went back 2 times")
