@@ -8,6 +8,12 @@ not a reboot.
 Worked numbers: raw 16 777 210 then raw 5 is a wrap (unwrapped 16 777 221, same epoch);
 raw 90 000 then raw 12 is a reboot (epoch + 1, tick 12); raw 500 then raw 498 is a late packet
 (tick 498, same epoch).
+
+The first tick of an epoch is taken as it is (base 0: a fresh STM32's log tick then equals the
+GAP8's 64-bit frame tick). A late packet from before a wrap that preceded the first tick seen
+(raw 5, then raw 16 777 210) proves the counter had wrapped: the epoch's base moves up one
+modulus (tick 16 777 210, the next raw 7 is 16 777 223), so no tick is ever negative. The ticks
+before that packet (at most ``REORDER_TICKS`` of them) keep the old base.
 """
 
 from __future__ import annotations
@@ -49,6 +55,9 @@ class TickUnwrapper:
         back = (high_raw - raw) % self._modulus
         if back <= REORDER_TICKS:  # a late packet (or the same tick again)
             tick = high - back
+            if tick < 0:  # from before a wrap that preceded the epoch's first tick: rebase
+                tick += self._modulus
+                self._high = high + self._modulus
         elif raw > high_raw:
             tick = high + (raw - high_raw)
         elif high_raw >= self._modulus - WRAP_WINDOW_TICKS and raw < WRAP_WINDOW_TICKS:
