@@ -302,6 +302,12 @@ class SyncEngine:
             ):
                 frame.status = FrameStatus.UNPLACED
                 continue
+            if frame.tick < ep.next_segment * cfg.segment_ticks:
+                # Its segment was placed before it arrived (online only: the camera lagged the
+                # radio by more than the hold, e.g. a decoder behind): unmatched, as offline
+                # cannot be equalled. (It used to join the next segment's frames: a zip crash.)
+                frame.status = FrameStatus.UNPLACED
+                continue
             frame.status = FrameStatus.WAITING
             bisect.insort(ep.frames, frame, key=lambda f: (f.tick, f.rank))
 

@@ -72,3 +72,24 @@ def test_buffers_stay_bounded_once_calibrated() -> None:
     total = sum(t.tick_raw.size for t in rec.states) + rec.frames.seq.size
     assert len(online) == rec.frames.seq.size
     assert peak < 6000 < total  # ~4 s of messages, not the 90 s recording
+
+
+def test_a_camera_lagging_beyond_the_hold_gives_unmatched_frames_not_a_crash() -> None:
+    """The recorder's decoder can fall seconds behind the socket on a loaded host: frames reach
+    the matcher with their (socket) receive times after the radio has passed them by more than
+    ``hold_host_ns`` plus the late-frame slack, so their segment was placed without them. Such
+    a frame once joined the next segment's frames and ``zip(..., strict=True)`` raised in the
+    clock stage (the recorder crash of session 2, final_4b row). Now: unmatched; every frame
+    still gets one match, and what is matched online is offline's match up to the latency fit
+    (which saw fewer frames: ~2 ms here)."""
+    rec = simulate(SimConfig(duration_s=14), np.random.default_rng(1))
+    config = SyncConfig(latency_pairs=60)
+    offline = {m.frame_seq: m for m in synchronise(rec.frames, rec.states, config).matches}
+    for lag_s in (4, 6):
+        online, _ = _replay(rec, config, lag_s * 1000 * MS, 1)
+        assert sorted(m.frame_seq for m in online) == sorted(offline)
+        matched = [m for m in online if m.matched]
+        assert len(matched) < len(online)  # some frames came after their segment
+        assert all(
+            abs(m.t_exposure_ns - offline[m.frame_seq].t_exposure_ns) < 5 * MS for m in matched
+        )
