@@ -146,40 +146,39 @@ def _acquisition_rng(seed: int, acquisition_id: str) -> np.random.Generator:
     return stream_rng(seed, STREAM_AUGMENT, word)
 
 
-def _row(
-    frame: dict[str, Any], chars: Characteristics, image: bytes, size: tuple[int, int]
-) -> dict[str, Any]:
-    def nullable_int(value: Any) -> int | None:
-        return None if pd.isna(value) else int(value)
+# Columns an output row takes from its frame's row of the planned table, cast to the schema.
+_FRAME_FIELDS = (
+    "frame_seq",
+    "tick",
+    "epoch",
+    "t_exposure_ns",
+    "host_receive_ns",
+    "collision",
+    "range_mm",
+    "range_status",
+    "range_valid",
+    "yaw_rate_dps",
+    "collision_overridden",
+    "residual_ns",
+    "x_m",
+    "y_m",
+    "z_m",
+    "yaw_deg",
+)
 
-    def nullable_float(value: Any) -> float | None:
-        return None if pd.isna(value) else float(value)
 
+def _frame_arrays(planned: pd.DataFrame, schema: pa.Schema) -> dict[str, pa.Array]:
+    """The planned rows' per-frame columns as Arrow arrays of the schema's types (NaN and
+    pandas NA -> null in the nullable columns, as ``None`` in a row dict would be)."""
+    arrays: dict[str, pa.Array] = {}
+    for name in _FRAME_FIELDS:
+        field = schema.field(name)
+        arrays[name] = pa.array(planned[name], type=field.type, from_pandas=field.nullable)
+    return arrays
+
+
+def _characteristics(chars: Characteristics) -> dict[str, Any]:
     return {
-        "acquisition_id": frame["acquisition_id"],
-        "frame_seq": int(frame["frame_seq"]),
-        "copy_index": 0,
-        "tick": int(frame["tick"]),
-        "epoch": int(frame["epoch"]),
-        "t_exposure_ns": int(frame["t_exposure_ns"]),
-        "host_receive_ns": int(frame["host_receive_ns"]),
-        "image": image,
-        "width": size[0],
-        "height": size[1],
-        "yaw_rate": float(frame["yaw_rate"]),
-        "collision": int(frame["collision"]),
-        "range_mm": nullable_int(frame["range_mm"]),
-        "range_status": nullable_int(frame["range_status"]),
-        "range_valid": bool(frame["range_valid"]),
-        "yaw_rate_dps": float(frame["yaw_rate_dps"]),
-        "collision_overridden": bool(frame["collision_overridden"]),
-        "residual_ns": nullable_int(frame["residual_ns"]),
-        "x_m": nullable_float(frame["x_m"]),
-        "y_m": nullable_float(frame["y_m"]),
-        "z_m": nullable_float(frame["z_m"]),
-        "yaw_deg": nullable_float(frame["yaw_deg"]),
-        "augmentation": None,
-        "source_frame_seq": None,
         "scenario": str(chars.scenario),
         "path": str(chars.path),
         "obstacles": str(chars.obstacles),
@@ -191,24 +190,80 @@ def _row(
     }
 
 
-class _PartWriters:
-    """One Parquet file per split for one acquisition, opened on first use, written in batches."""
+class _Rows:
+    """Output rows of one split, column-wise, waiting for their record batch."""
 
-    def __init__(self, root: Path, acquisition_id: str, schema: pa.Schema = FRAME_SCHEMA) -> None:
+    def __init__(self, pixels: bool) -> None:
+        self.source: list[int] = []  # position of the row's frame in the planned table
+        self.copy_index: list[int] = []
+        self.image: list[bytes] = []
+        self.width: list[int] = []
+        self.height: list[int] = []
+        self.yaw_rate: list[float] = []
+        self.augmentation: list[str | None] = []
+        self.source_frame_seq: list[int | None] = []
+        self.pixels: list[bytes] | None = [] if pixels else None
+
+    def __len__(self) -> int:
+        return len(self.source)
+
+
+class _PartWriters:
+    """One Parquet file per split for one acquisition, opened on first use, written in batches
+    of BATCH_ROWS rows (one row group each), built column-wise from the planned table."""
+
+    def __init__(
+        self,
+        root: Path,
+        acquisition_id: str,
+        frames: dict[str, pa.Array],
+        constants: dict[str, Any],
+        schema: pa.Schema = FRAME_SCHEMA,
+    ) -> None:
         self.root = root
         self.acquisition_id = acquisition_id
         self.schema = schema
+        self.frames = frames
+        self.constants = {"acquisition_id": acquisition_id, **constants}
+        self.pixels = PIXELS_COLUMN in schema.names
         self.writers: dict[str, pq.ParquetWriter] = {}
-        self.buffers: dict[str, list[dict[str, Any]]] = {s: [] for s in SPLITS}
+        self.buffers: dict[str, _Rows] = {s: _Rows(self.pixels) for s in SPLITS}
 
-    def add(self, split: str, row: dict[str, Any]) -> None:
-        self.buffers[split].append(row)
+    def rows(self, split: str) -> _Rows:
+        """The split's pending rows; append to every list, then call :meth:`added`."""
+        return self.buffers[split]
+
+    def added(self, split: str) -> None:
         if len(self.buffers[split]) >= BATCH_ROWS:
             self._flush(split)
 
+    def _batch(self, rows: _Rows) -> pa.RecordBatch:
+        n = len(rows)
+        take = pa.array(rows.source, type=pa.int64())
+        own: dict[str, Any] = {
+            "copy_index": rows.copy_index,
+            "image": rows.image,
+            "width": rows.width,
+            "height": rows.height,
+            "yaw_rate": rows.yaw_rate,
+            "augmentation": rows.augmentation,
+            "source_frame_seq": rows.source_frame_seq,
+            PIXELS_COLUMN: rows.pixels,
+        }
+        columns: list[pa.Array] = []
+        for field in self.schema:
+            name = field.name
+            if name in self.frames:
+                columns.append(self.frames[name].take(take))
+            elif name in self.constants:
+                columns.append(pa.array([self.constants[name]] * n, type=field.type))
+            else:
+                columns.append(pa.array(own[name], type=field.type))
+        return pa.RecordBatch.from_arrays(columns, schema=self.schema)
+
     def _flush(self, split: str) -> None:
         rows = self.buffers[split]
-        if not rows:
+        if not len(rows):
             return
         if split not in self.writers:
             directory = self.root / DATA_DIR / f"{PARTITION_KEY}={split}"
@@ -219,8 +274,8 @@ class _PartWriters:
                 compression={f.name: _compression(f.name) for f in self.schema},
                 use_dictionary=[f.name for f in self.schema if f.name not in _RAW_COLUMNS],
             )
-        self.writers[split].write_batch(pa.RecordBatch.from_pylist(rows, schema=self.schema))
-        self.buffers[split] = []
+        self.writers[split].write_batch(self._batch(rows))
+        self.buffers[split] = _Rows(self.pixels)
 
     def close(self) -> None:
         for split in SPLITS:
@@ -242,22 +297,33 @@ def write_acquisition(
     """Phase 2: stream one recording's JPEGs into Parquet rows (+ copies for train frames)."""
     cv2.setNumThreads(1)
     rng = _acquisition_rng(config.seed, labelled.acquisition_id)
-    records: list[dict[str, Any]] = [
-        {str(k): v for k, v in r.items()} for r in planned.to_dict("records")
-    ]
-    by_seq = {int(f["frame_seq"]): f for f in records}
-    log_times = {seq: int(f["host_receive_ns"]) for seq, f in by_seq.items()}
+    planned = planned.reset_index(drop=True)
     side = config.augment.crop_size_px if config.output.pixels else None
-    parts = _PartWriters(root, labelled.acquisition_id, frame_schema(side))
+    schema = frame_schema(side)
+    seqs = planned["frame_seq"].to_numpy(dtype=np.int64).tolist()
+    position = {seq: i for i, seq in enumerate(seqs)}
+    receive_ns = planned["host_receive_ns"].to_numpy(dtype=np.int64).tolist()
+    log_times = dict(zip(seqs, receive_ns, strict=True))
+    split_codes = planned["split_code"].to_numpy(dtype=np.int64).tolist()
+    yaw_rates = planned["yaw_rate"].to_numpy(dtype=np.float64).tolist()
+    collisions = planned["collision"].to_numpy(dtype=np.int64).tolist()
+    parts = _PartWriters(
+        root,
+        labelled.acquisition_id,
+        _frame_arrays(planned, schema),
+        _characteristics(labelled.characteristics),
+        schema,
+    )
     labels: list[tuple[str, float, int, bool]] = []
     seen: set[int] = set()
     aug = config.augment
+    copies = aug.copies_per_frame if aug.enabled else 0
     try:
         for seq, jpeg in iter_jpegs(labelled.path, log_times):
             if seq in seen:
                 continue
-            frame = by_seq[seq]
-            split = SPLITS[int(frame["split_code"])]
+            i = position[seq]
+            split = SPLITS[split_codes[i]]
             try:
                 size = jpeg_dimensions(jpeg)
             except ValueError:
@@ -268,48 +334,62 @@ def write_acquisition(
                     f"JPEG (more than {MAX_JPEG_SIDE_PX} px a side): the recording is damaged; "
                     "re-record it or remove it from the sessions"
                 )
-            augmenting = split == "train" and aug.enabled and aug.copies_per_frame > 0
+            augmenting = split == "train" and copies > 0
             gray: NDArray[np.uint8] | None = None
             if augmenting or side is not None:
                 with contextlib.suppress(ValueError):
                     gray = decode_gray(jpeg)
-            row = _row(frame, labelled.characteristics, jpeg, size)
+            pixels: bytes | None = None
             if side is not None:
                 pixels = _centre_pixels(gray, side)
                 if pixels is None:
                     continue  # undecodable, or smaller than the network input: no row
-                row["pixels"] = pixels
             seen.add(seq)
-            parts.add(split, row)
-            labels.append((split, float(frame["yaw_rate"]), int(frame["collision"]), False))
+            yaw_rate, collision = yaw_rates[i], collisions[i]
+            rows = parts.rows(split)
+            rows.source.append(i)
+            rows.copy_index.append(0)
+            rows.image.append(jpeg)
+            rows.width.append(size[0])
+            rows.height.append(size[1])
+            rows.yaw_rate.append(yaw_rate)
+            rows.augmentation.append(None)
+            rows.source_frame_seq.append(None)
+            if rows.pixels is not None and pixels is not None:
+                rows.pixels.append(pixels)
+            parts.added(split)
+            labels.append((split, yaw_rate, collision, False))
             if not augmenting or gray is None:
                 continue
-            for copy in range(1, aug.copies_per_frame + 1):
+            for copy in range(1, copies + 1):
                 params = draw_params(aug, gray.shape[1], gray.shape[0], rng=rng)
                 copy_image = augment_image(gray, params)
-                row = _row(frame, labelled.characteristics, b"", (params.crop_size_px,) * 2)
-                row |= {
-                    "copy_index": copy,
-                    "image": encode_jpeg(copy_image, aug.jpeg_quality),
-                    "yaw_rate": augment_yaw_rate(float(frame["yaw_rate"]), params),
-                    "augmentation": params.to_json(),
-                    "source_frame_seq": seq,
-                }
-                if side is not None:
-                    row["pixels"] = copy_image.tobytes()
-                parts.add(split, row)
-                labels.append((split, row["yaw_rate"], int(frame["collision"]), True))
+                copy_yaw = augment_yaw_rate(yaw_rate, params)
+                rows = parts.rows(split)
+                rows.source.append(i)
+                rows.copy_index.append(copy)
+                rows.image.append(encode_jpeg(copy_image, aug.jpeg_quality))
+                rows.width.append(params.crop_size_px)
+                rows.height.append(params.crop_size_px)
+                rows.yaw_rate.append(copy_yaw)
+                rows.augmentation.append(params.to_json())
+                rows.source_frame_seq.append(seq)
+                if rows.pixels is not None:
+                    rows.pixels.append(copy_image.tobytes())
+                parts.added(split)
+                labels.append((split, copy_yaw, collision, True))
     finally:
         parts.close()
-    rows = pd.DataFrame(labels, columns=["split", "yaw_rate", "collision", "augmented"])
-    rows = rows.astype(
+    rows_table = pd.DataFrame(labels, columns=["split", "yaw_rate", "collision", "augmented"])
+    rows_table = rows_table.astype(
         {"split": str, "yaw_rate": np.float64, "collision": np.int8, "augmented": bool}
     )
-    rows["label_bin"] = label_bins(
-        rows["yaw_rate"].to_numpy(dtype=np.float64), rows["collision"].to_numpy(dtype=np.int8)
+    rows_table["label_bin"] = label_bins(
+        rows_table["yaw_rate"].to_numpy(dtype=np.float64),
+        rows_table["collision"].to_numpy(dtype=np.int8),
     )
-    rows.insert(0, "acquisition_id", labelled.acquisition_id)
-    return WrittenAcquisition(labelled.acquisition_id, rows, len(by_seq) - len(seen))
+    rows_table.insert(0, "acquisition_id", labelled.acquisition_id)
+    return WrittenAcquisition(labelled.acquisition_id, rows_table, len(position) - len(seen))
 
 
 def _map(
