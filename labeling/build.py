@@ -15,9 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import importlib
 import multiprocessing
-import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -425,16 +423,24 @@ def _map(
     return [r for r in results if r is not None]
 
 
+def _ready() -> bool:
+    return True
+
+
 @contextlib.contextmanager
 def _worker_pool(workers: int, n_tasks: int) -> Iterator[ProcessPoolExecutor | None]:
-    """Worker processes from a forkserver that has imported this module once: workers start
-    in milliseconds and inherit no threads (rich's refresher, Arrow's pools) from the parent."""
+    """Worker processes forked from this one (POSIX): they start in a millisecond with every
+    module already imported, where a forkserver or spawn start imports pandas, pyarrow and cv2
+    (and the CLI's ``__main__``) again, ~1 s of CPU per build. They are forked at once, before
+    the progress bar's thread starts (a fork copies only the calling thread). Elsewhere:
+    the platform's default start method."""
     if workers <= 1 or n_tasks <= 1:
         yield None
         return
-    context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload(["labeling.build"])
+    methods = multiprocessing.get_all_start_methods()
+    context = multiprocessing.get_context("fork" if "fork" in methods else None)
     with ProcessPoolExecutor(max_workers=min(workers, n_tasks), mp_context=context) as pool:
+        pool.submit(_ready).result()  # a fork context starts every worker on the first submit
         yield pool
 
 
@@ -464,11 +470,6 @@ def build_dataset(
 ) -> BuildOutcome:
     """Build ``out`` from the recordings in ``sessions``; nothing is left at ``out`` on failure."""
     paths = find_recordings(sessions)
-    if workers > 1 and len(paths) > 1:  # the parent waits for its workers meanwhile
-        card_import = threading.Thread(
-            target=importlib.import_module, args=("labeling.card",), daemon=True
-        )
-        card_import.start()  # matplotlib: ~1 s to import, never in the workers
     with (
         atomic_directory(out, overwrite=overwrite) as tmp,
         _worker_pool(workers, len(paths)) as pool,
@@ -504,7 +505,7 @@ def build_dataset(
         except OSError as err:
             raise DatasetError(f"cannot write the dataset into {str(out)!r}: {err}") from err
         outcome = BuildOutcome(out, tuple(labelled), tuple(written), plan, config)
-        from labeling.card import write_card_and_manifest  # waits for the import above, if any
+        from labeling.card import write_card_and_manifest  # imports build: not at the top
 
         write_card_and_manifest(outcome, tmp, card_template=card_template)
     return outcome
