@@ -7,7 +7,7 @@ died silently on both, aideck-stream.md §4 row 6) ends the connection: the fram
 reported truncated and the client reconnects with exponential backoff until ``close()``.
 
 Two threads: ``camera`` only receives and stamps each ``recv`` with the host clock;
-``camera-decode`` feeds the decoder (which walks every frame's Huffman codes, ~5 ms), so
+``camera-decode`` feeds the decoder (which walks every frame's Huffman codes and decodes it), so
 decoding does not delay the host timestamps the sync stage fits its clock line to.
 
 Decoder anomalies that come with no frame to carry them (a lost footer, bytes without any
@@ -30,8 +30,6 @@ from collector.errors import RecordingError
 RECV_BYTES = 65536
 BACKOFF_START_S = 0.2
 BACKOFF_MAX_S = 2.0
-BEHIND_NS = 300_000_000  # decoding this far behind the bytes: only suspect frames are walked
-CAUGHT_UP_NS = 50_000_000  # ... until it is this close again
 EventSink = Callable[[str, str], None]  # (level "info"/"warning"/"error", text)
 # what the receiving thread hands the decoding one: bytes and their host time, the end of a
 # connection (host time, deliberate), or None (stop)
@@ -123,13 +121,6 @@ class CameraClient:
                 return
             first, second = item
             if isinstance(first, bytes):
-                # behind by more than BEHIND_NS (far above a real drone's rate): walk only the
-                # suspect frames until caught up again (StreamDecoder.walk_all, counted)
-                lag_ns = time.time_ns() - second
-                if lag_ns > BEHIND_NS:
-                    self.decoder.walk_all = False
-                elif lag_ns < CAUGHT_UP_NS:
-                    self.decoder.walk_all = True
                 frames = self.decoder.feed(first, second)
             else:
                 frames = self.decoder.end_of_connection(first, deliberate=bool(second))

@@ -23,13 +23,9 @@ All bytes are kept in one carry-over buffer across ``feed`` calls, so a marker s
 ``recv`` results is found like any other (the pulp-dronet receiver searched each ``recv(512)``
 on its own and merged frames when ``FF``|``D8`` straddled a read).
 
-Every frame's entropy data is walked with the header's Huffman tables (~5-7 ms a frame): OpenCV
-"decodes" a truncated scan (an overflowed encoder buffer, §3b), a fragment or two merged frames
-without a word. A client that falls behind (``walk_all = False``: at rates far above a real
-drone's) walks only the frames that are suspect on their face -- headerless, after a tick gap,
-while the frame period and size are still being learnt, or with an entropy size off the running
-mean (a merge about doubles it, a truncation shrinks it) -- and counts the others ``unwalked``.
-A truncated frame whose tick made a gap or a new epoch does not teach the tick
+Every frame's entropy data is walked with the header's Huffman tables (``jpeg_check``, in C:
+~0.05 ms a frame): OpenCV "decodes" a truncated scan (an overflowed encoder buffer, §3b), a
+fragment or two merged frames without a word. A truncated frame whose tick made a gap or a new epoch does not teach the tick
 history (its trailer may be entropy bytes: a GAP8 reset mid-frame). A body with no ``FF D9``
 (a lost footer write) is rebuilt all the same and counted (``no_footer``). A body that grows to
 RUNAWAY_FACTOR typical frames (at least MIN_RUNAWAY_BYTES) without a header means the headers
@@ -58,7 +54,6 @@ _HEADER_MARKERS = frozenset({0xDB, 0xC4, 0xC0, 0xC1, 0xC2, 0xDA, 0xDD, 0xFE, *ra
 _MARKER_IN_ENTROPY = re.compile(rb"\xff[^\x00]")  # stuffing: entropy FF is always FF 00
 _SOF_MARKERS = frozenset({0xC0, 0xC1, 0xC2})
 _GAP_FACTOR = 1.5  # a tick step this many typical steps or more counts as a gap
-_SHORT_FACTOR = 0.8  # unwalked frames: an entropy size under this share of typical is walked
 RUNAWAY_FACTOR = 12  # a body this many typical frames long has lost its delimiters
 MIN_RUNAWAY_BYTES = 64 * 1024
 
@@ -127,7 +122,6 @@ class DecoderCounters:
     order_b: int = 0
     no_footer: int = 0  # bodies without FF D9 (NINA lost the footer write), rebuilt
     no_header: int = 0  # runs of RUNAWAY_FACTOR frames' bytes without a header, discarded
-    unwalked: int = 0  # frames checked by size and decode only (the decoder was behind)
 
     @property
     def anomalies(self) -> int:
@@ -231,7 +225,6 @@ class StreamDecoder:
         self._typical_step: float | None = None
         self._typical_size: float | None = None  # entropy bytes of a good frame (running mean)
         self.nina_order: NinaOrder | None = None
-        self.walk_all = True  # False: walk only suspect frames (see the module docstring)
 
     @property
     def counters(self) -> DecoderCounters:
@@ -330,9 +323,8 @@ class StreamDecoder:
         jpeg = self._header.data + entropy + JPEG_EOI
         typical_size = self._typical_size
         scan = ScanResult.UNSUPPORTED
-        if _MARKER_IN_ENTROPY.search(entropy) is None and self._walk(
-            entropy, typical_size, headerless or status is not FrameStatus.OK or distrust
-        ):
+        stuffed = _MARKER_IN_ENTROPY.search(entropy) is None  # else a marker: undecodable
+        if stuffed:
             # OpenCV "decodes" a truncated scan, a fragment (a connection that began mid-frame)
             # or two merged frames (NINA dropped a 4-B final chunk with its footer and header)
             # without telling: walk the Huffman codes
@@ -342,8 +334,7 @@ class StreamDecoder:
         if scan in (ScanResult.SHORT, ScanResult.INVALID):
             status, jpeg = FrameStatus.TRUNCATED, b""
         elif scan is ScanResult.EXTRA or not (
-            _MARKER_IN_ENTROPY.search(entropy) is None
-            and self._validate(jpeg, self._header.width, self._header.height)
+            stuffed and self._validate(jpeg, self._header.width, self._header.height)
         ):
             status = FrameStatus.UNDECODABLE
         after_gap = self._counts.values["gaps"] > history[3]
@@ -357,16 +348,6 @@ class StreamDecoder:
             self._typical_size = size if typical_size is None else 0.8 * typical_size + 0.2 * size
         self._counts.add(status.value)
         return [self._make(tick, status, jpeg, host_ns, order, headerless, first_ns)]
-
-    def _walk(self, entropy: bytes, typical_size: float | None, suspect: bool) -> bool:
-        """Whether to walk this frame's Huffman codes (always, unless ``walk_all`` is off)."""
-        if self.walk_all or suspect or typical_size is None or self._typical_step is None:
-            return True
-        size = len(entropy)
-        if size >= _GAP_FACTOR * typical_size or size < _SHORT_FACTOR * typical_size:
-            return True
-        self._counts.add("unwalked")
-        return False
 
     def _tick_history(self) -> _TickHistory:
         v = self._counts.values

@@ -6,14 +6,20 @@ says nothing to the caller. The first body of a TCP connection can be such a fra
 joining mid-frame, aideck-stream.md §1.4), so the decoder checks it here: the Huffman codes are
 walked (no IDCT) block by block, and the data is complete when exactly
 ``ceil(w/8) × ceil(h/8)`` blocks end within the last byte (GAP8 pads with 0-bits, libjpeg with
-1-bits: both accepted). A 324×244 frame (1271 blocks) takes ~20–40 ms in Python, so it is only
-used where the structure cannot tell (the headerless first frame of a connection).
+1-bits: both accepted). The header's tables are parsed here (cached per header); the walk itself
+runs in C (``collector/_jpegscan.c``, ~0.05 ms for a 324×244 frame, without the GIL), so every
+frame is walked. ``_scan_entropy_py`` is the same walk in Python (~5 ms a frame): the reference
+the C walk is tested against.
 """
 
 from __future__ import annotations
 
 import struct
+from array import array
+from dataclasses import dataclass
 from enum import StrEnum
+
+from collector import _jpegscan
 
 _LOOKUP_BITS = 16
 
@@ -26,32 +32,51 @@ class ScanResult(StrEnum):
     UNSUPPORTED = "unsupported"  # not a single-component baseline JPEG: cannot tell
 
 
-def _lookup(counts: bytes, symbols: bytes) -> list[int]:
+# _jpegscan.walk's return codes, in order
+_WALK_RESULTS = (ScanResult.COMPLETE, ScanResult.SHORT, ScanResult.INVALID, ScanResult.EXTRA)
+
+
+@dataclass(frozen=True, slots=True)
+class HuffmanTables:
+    """What the walk needs from a header: 16-bit prefix -> ``length << 8 | symbol`` (0 = no
+    code) for the scan's DC and AC tables (65 536 native uint16 each), and the block count."""
+
+    dc: array[int]
+    ac: array[int]
+    blocks: int
+
+
+def _lookup(counts: bytes, symbols: bytes) -> array[int]:
     """16-bit prefix -> ``length << 8 | symbol`` (0 = no code)."""
-    table = [0] * (1 << _LOOKUP_BITS)
+    size = 1 << _LOOKUP_BITS
+    table = array("H", bytes(2 * size))
     code = 0
     k = 0
     for length in range(1, 17):
         for _ in range(counts[length - 1]):
             entry = length << 8 | symbols[k]
             start = code << (_LOOKUP_BITS - length)
-            span = 1 << (_LOOKUP_BITS - length)
-            table[start : start + span] = [entry] * span
+            stop = min(start + (1 << (_LOOKUP_BITS - length)), size)
+            if start < stop:  # more codes than the length allows: the rest never match
+                table[start:stop] = array("H", [entry]) * (stop - start)
             code += 1
             k += 1
         code <<= 1
     return table
 
 
-_TABLE_CACHE: dict[bytes, tuple[list[int], list[int], int, int] | None] = {}
+_TABLE_CACHE: dict[bytes, HuffmanTables | None] = {}
 
 
-def _parse_header(header: bytes) -> tuple[list[int], list[int], int, int] | None:
-    """(DC lookup, AC lookup, block columns, block rows) or None when unsupported."""
+def parse_tables(header: bytes) -> HuffmanTables | None:
+    """The scan's Huffman tables and block count, or None when unsupported (cached per header).
+
+    Raises IndexError or struct.error on a damaged header (e.g. a DHT short of its symbols).
+    """
     cached = _TABLE_CACHE.get(header)
     if cached is not None or header in _TABLE_CACHE:
         return cached
-    tables: dict[tuple[int, int], list[int]] = {}
+    tables: dict[tuple[int, int], array[int]] = {}
     size: tuple[int, int] | None = None
     selectors: tuple[int, int] | None = None
     pos = 2
@@ -83,25 +108,42 @@ def _parse_header(header: bytes) -> tuple[list[int], list[int], int, int] | None
     if size is not None and selectors is not None:
         dc, ac = tables.get((0, selectors[0])), tables.get((1, selectors[1]))
         if dc is not None and ac is not None:
-            result = (dc, ac, size[0], size[1])
+            result = HuffmanTables(dc, ac, size[0] * size[1])
     if len(_TABLE_CACHE) < 16:
         _TABLE_CACHE[header] = result
     return result
 
 
+def _tables_or_none(header: bytes) -> HuffmanTables | None:
+    try:
+        return parse_tables(header)
+    except (IndexError, struct.error):  # a damaged header (e.g. a DHT short of its symbols)
+        return None
+
+
 def scan_entropy(header: bytes, entropy: bytes) -> ScanResult:
     """Walk ``entropy`` (byte-stuffed, as on the wire) with the Huffman tables of ``header``."""
-    try:
-        parsed = _parse_header(header)
-    except (IndexError, struct.error):  # a damaged header (e.g. a DHT short of its symbols)
+    tables = _tables_or_none(header)
+    if tables is None:
         return ScanResult.UNSUPPORTED
-    if parsed is None:
+    return _WALK_RESULTS[_jpegscan.walk(tables.dc, tables.ac, tables.blocks, entropy)]
+
+
+def _scan_entropy_py(header: bytes, entropy: bytes) -> ScanResult:
+    """:func:`scan_entropy` in Python: the reference the C walk is tested against."""
+    tables = _tables_or_none(header)
+    if tables is None:
         return ScanResult.UNSUPPORTED
-    dc, ac, columns, rows = parsed
+    return walk_py(tables, entropy)
+
+
+def walk_py(tables: HuffmanTables, entropy: bytes) -> ScanResult:
+    """The Huffman walk in Python, step for step what ``_jpegscan.walk`` does."""
+    dc, ac = tables.dc, tables.ac
     data = entropy.replace(b"\xff\x00", b"\xff") + b"\x00\x00\x00"
     total_bits = (len(data) - 3) * 8
     pos = 0
-    for _ in range(columns * rows):
+    for _ in range(tables.blocks):
         for k_table in (dc, ac):
             k = 0 if k_table is dc else 1
             while True:

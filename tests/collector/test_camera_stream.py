@@ -274,30 +274,19 @@ def test_frames_merged_by_nina_never_pass_as_images(seed: int) -> None:
     assert [crc for crc in images if crc not in encoded] == []  # no image the GAP8 never made
 
 
-def test_a_decoder_that_is_behind_walks_only_suspect_frames_and_still_catches_a_truncation() -> (
-    None
-):
+def test_every_frame_is_walked_so_a_slightly_cut_scan_among_good_ones_is_truncated() -> None:
     jpeg = random_jpeg(np.random.default_rng(5))
     header, entropy = split_jpeg(jpeg)
     ticks = [100 + 7 * i for i in range(12)]
     writes = [header, *stream_writes([jpeg] * 12, ticks, NinaOrder.A)]
+    # a scan cut to 95 % (an overflowed encoder buffer) with an intact footer, in the middle of
+    # a steady stream (no gap, a size near the mean): OpenCV takes it, the Huffman walk does not
+    cut = header + entropy[: len(entropy) * 95 // 100] + b"\xff\xd9"
+    writes += stream_writes([cut, jpeg], [ticks[-1] + 7, ticks[-1] + 14], NinaOrder.A)
     decoder = StreamDecoder()
-    decoder.walk_all = False  # what the camera client sets when decoding lags the socket
     frames: list[DecodedFrame] = []
     for i, data in enumerate(writes):
         frames += decoder.feed(data, host_receive_ns=i)
-    assert [f.status for f in frames] == [FrameStatus.OK] * 12
-    assert 0 < decoder.counters.unwalked < 12  # the first frames (learning) are walked
-    # a scan cut to 60 % (an overflowed encoder buffer) with an intact footer: OpenCV takes
-    # it; the size is off the running mean, so the Huffman walk runs and flags it
-    cut = header + entropy[: len(entropy) * 6 // 10] + b"\xff\xd9"
-    for data in stream_writes([cut], [ticks[-1] + 7], NinaOrder.A):
-        frames += decoder.feed(data, host_receive_ns=99)
-    truncated = frames[-1]
-    assert truncated.status is FrameStatus.TRUNCATED
-    decoder.walk_all = True
-    before = decoder.counters.unwalked
-    for data in stream_writes([jpeg], [ticks[-1] + 14], NinaOrder.A):
-        frames += decoder.feed(data, host_receive_ns=100)
-    last = frames[-1]
-    assert last.status is FrameStatus.OK and decoder.counters.unwalked == before
+    statuses = [f.status for f in frames]
+    assert statuses == [FrameStatus.OK] * 12 + [FrameStatus.TRUNCATED, FrameStatus.OK]
+    assert decoder.counters.truncated == 1 and decoder.counters.gaps == 0

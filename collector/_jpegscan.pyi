@@ -1,0 +1,3 @@
+from typing_extensions import Buffer
+
+def walk(dc: Buffer, ac: Buffer, blocks: int, entropy: Buffer, /) -> int: ...
