@@ -24,13 +24,14 @@ All bytes are kept in one carry-over buffer across ``feed`` calls, so a marker s
 on its own and merged frames when ``FF``|``D8`` straddled a read).
 
 Every frame's entropy data is walked with the header's Huffman tables (``jpeg_check``, in C:
-~0.05 ms a frame): OpenCV "decodes" a truncated scan (an overflowed encoder buffer, §3b), a
-fragment or two merged frames without a word. A truncated frame whose tick made a gap or a new epoch does not teach the tick
-history (its trailer may be entropy bytes: a GAP8 reset mid-frame). A body with no ``FF D9``
-(a lost footer write) is rebuilt all the same and counted (``no_footer``). A body that grows to
-RUNAWAY_FACTOR typical frames (at least MIN_RUNAWAY_BYTES) without a header means the headers
-are gone (a NINA restarted without its GAP8 sends a wrong one): its bytes are discarded and
-counted (``no_header``), then the search goes on.
+~0.1 ms a frame): OpenCV "decodes" a truncated scan (an overflowed encoder buffer, §3b), a
+fragment or two merged frames without a word. A truncated frame whose tick made a gap or a new
+epoch does not teach the tick history (its trailer may be entropy bytes: a GAP8 reset
+mid-frame). A body with no ``FF D9`` (a lost footer write) is rebuilt all the same and counted
+(``no_footer``). A body that grows to RUNAWAY_FACTOR typical frames (at least
+MIN_RUNAWAY_BYTES) without a header means the headers are gone (a NINA restarted without its
+GAP8 sends a wrong one): its bytes are discarded and counted (``no_header``), then the search
+goes on.
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ joining mid-frame, aideck-stream.md §1.4), so the decoder checks it here: the H
 walked (no IDCT) block by block, and the data is complete when exactly
 ``ceil(w/8) × ceil(h/8)`` blocks end within the last byte (GAP8 pads with 0-bits, libjpeg with
 1-bits: both accepted). The header's tables are parsed here (cached per header); the walk itself
-runs in C (``collector/_jpegscan.c``, ~0.05 ms for a 324×244 frame, without the GIL), so every
+runs in C (``collector/_jpegscan.c``, ~0.1 ms for a 324×244 frame, without the GIL), so every
 frame is walked. ``_scan_entropy_py`` is the same walk in Python (~5 ms a frame): the reference
 the C walk is tested against.
 """
