@@ -13,6 +13,7 @@ channels), not synchronised (``dronet-collect resync``), an empty directory.
 
 from __future__ import annotations
 
+import io
 import json
 import struct
 from collections.abc import Iterator, Mapping
@@ -24,6 +25,8 @@ from typing import IO, Any
 import msgspec
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.json as pa_json
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from google.protobuf.message import DecodeError
 from mcap.exceptions import McapError
@@ -208,14 +211,16 @@ def load_acquisition(path: Path, *, with_states: bool = False) -> Acquisition:
         wanted = [topics.CAMERA_FRAME, topics.SYNC_MATCH]
         if with_states:
             wanted += _block_topics(summary)
-        docs = _read_json_topics(stream, summary, wanted, path)
+        raw = _read_raw_topics(stream, summary, wanted, path)
+    table_topics = [topics.CAMERA_FRAME, topics.SYNC_MATCH]
+    docs = _decode_topics({t: raw[t] for t in table_topics if t in raw}, path)
     try:
         camera = {int(doc["seq"]): doc for doc in docs.get(topics.CAMERA_FRAME, [])}
         matches = {int(doc["frame_seq"]): doc for doc in docs.get(topics.SYNC_MATCH, [])}
         frames = _frame_table(camera, matches)
-        states = _state_table(docs, _block_topics(summary)) if with_states else None
     except (KeyError, TypeError, ValueError) as err:
         raise _damaged(path, err) from err
+    states = _states(raw, _block_topics(summary), path) if with_states else None
     try:
         characteristics = Characteristics.from_metadata(metadata.get(topics.META_ACQUISITION, {}))
     except ConfigError as err:
@@ -242,25 +247,39 @@ def _channel_ids(summary: Summary, wanted: list[str]) -> dict[int, str]:
     return {c.id: c.topic for c in summary.channels.values() if c.topic in wanted}
 
 
-def _read_json_topics(
+def _read_raw_topics(
     stream: IO[bytes], summary: Summary, wanted: list[str], path: Path
-) -> dict[str, list[dict[str, Any]]]:
-    """The JSON messages of ``wanted`` topics, decoded, per topic in file order."""
+) -> dict[str, list[bytes]]:
+    """The raw payloads of the ``wanted`` topics' messages, per topic in file order."""
     ids = _channel_ids(summary, wanted)
     raw: dict[int, list[bytes]] = {channel_id: [] for channel_id in ids}
     try:
         for channel_id, _seq, _t, data in iter_channel_messages(stream, summary.chunk_indexes, ids):
             raw[channel_id].append(data)
-        # one decode per topic: the messages joined into one JSON array
-        decoded: dict[str, list[dict[str, Any]]] = {}
-        for channel_id, datas in raw.items():
-            docs = _decode_json_array(b"[" + b",".join(datas) + b"]")
-            if not isinstance(docs, list) or len(docs) != len(datas):
-                raise ValueError(f"{ids[channel_id]} holds a message that is not one JSON value")
-            decoded[ids[channel_id]] = docs
-        return decoded
     except (McapError, struct.error, ValueError, EOFError, OSError) as err:
         raise _damaged(path, err) from err
+    return {ids[channel_id]: datas for channel_id, datas in raw.items()}
+
+
+def _decode_topics(raw: Mapping[str, list[bytes]], path: Path) -> dict[str, list[dict[str, Any]]]:
+    """JSON messages decoded, one decode per topic (the messages joined into one JSON array)."""
+    decoded: dict[str, list[dict[str, Any]]] = {}
+    try:
+        for topic, datas in raw.items():
+            docs = _decode_json_array(b"[" + b",".join(datas) + b"]")
+            if not isinstance(docs, list) or len(docs) != len(datas):
+                raise ValueError(f"{topic} holds a message that is not one JSON value")
+            decoded[topic] = docs
+    except ValueError as err:
+        raise _damaged(path, err) from err
+    return decoded
+
+
+def _read_json_topics(
+    stream: IO[bytes], summary: Summary, wanted: list[str], path: Path
+) -> dict[str, list[dict[str, Any]]]:
+    """The JSON messages of ``wanted`` topics, decoded, per topic in file order."""
+    return _decode_topics(_read_raw_topics(stream, summary, wanted, path), path)
 
 
 def _decode_json_array(blob: bytes) -> Any:
@@ -411,7 +430,24 @@ def load_state_log(path: Path) -> pd.DataFrame:
     with path.open("rb") as stream:
         _, summary = _open_reader(stream, path)
         block_topics = _block_topics(summary)
-        docs = _read_json_topics(stream, summary, block_topics, path)
+        raw = _read_raw_topics(stream, summary, block_topics, path)
+    return _states(raw, block_topics, path)
+
+
+def _states(raw: Mapping[str, list[bytes]], block_topics: list[str], path: Path) -> pd.DataFrame:
+    """:func:`load_state_log`'s table from the blocks' raw messages: parsed by Arrow's JSON
+    reader straight into columns when every block is regular (the recorder's output), else
+    (or when Arrow refuses a message) decoded message by message, to the same table."""
+    tables: dict[str, pd.DataFrame] = {}
+    for topic in block_topics:
+        if raw.get(topic):
+            table = _block_table_arrow(raw[topic])
+            if table is None:
+                break
+            tables[topic] = table
+    else:
+        return _merge_blocks(tables)
+    docs = _decode_topics({t: raw[t] for t in block_topics if t in raw}, path)
     try:
         return _state_table(docs, block_topics)
     except (KeyError, TypeError, ValueError) as err:
@@ -431,18 +467,77 @@ def _block_columns(docs: list[dict[str, Any]]) -> dict[str, list[Any]]:
     return columns
 
 
+def _arrow_type(value: Any) -> pa.DataType | None:
+    if isinstance(value, bool):
+        return pa.bool_()
+    if isinstance(value, int):
+        return pa.int64()
+    if isinstance(value, float):
+        return pa.float64()
+    return None
+
+
+def _block_table_arrow(datas: list[bytes]) -> pd.DataFrame | None:
+    """One block's messages as :func:`_block_columns`' table, parsed by Arrow against the
+    schema of the first message (int -> int64, float -> float64, bool): None when a message
+    does not fit it (another type, a missing or extra field, NaN, a newline in a message), and
+    the caller decodes message by message instead, so the table is the same either way."""
+    try:
+        first = _JSON.decode(datas[0])
+    except msgspec.DecodeError:
+        return None
+    if not isinstance(first, dict):
+        return None
+    fields: list[pa.Field] = []
+    names: list[str] = []
+    for key, value in first.items():
+        if isinstance(value, dict):
+            children = [(name, _arrow_type(v)) for name, v in value.items()]
+            if not children or any(t is None for _, t in children):
+                return None
+            fields.append(pa.field(key, pa.struct([(n, t) for n, t in children if t])))
+            names += [f"{key}.{name}" for name, _ in children]
+        else:
+            kind = _arrow_type(value)
+            if kind is None:
+                return None
+            fields.append(pa.field(key, kind))
+    if not all(type(first.get(key)) is int for key in _ROW_KEYS):
+        return None  # the row keys are ints (int() of anything else: the slow path decides)
+    blob = b"\n".join(datas)
+    if blob.count(b"\n") != len(datas) - 1:
+        return None
+    try:
+        table = pa_json.read_json(
+            io.BytesIO(blob),
+            read_options=pa_json.ReadOptions(use_threads=False, block_size=len(blob) + 1),
+            parse_options=pa_json.ParseOptions(
+                explicit_schema=pa.schema(fields), unexpected_field_behavior="error"
+            ),
+        ).flatten()
+    except (pa.ArrowInvalid, ValueError):
+        return None
+    if table.num_rows != len(datas) or any(c.null_count for c in table.columns):
+        return None
+    frame: pd.DataFrame = table.select([*_ROW_KEYS, *names]).to_pandas()
+    return frame
+
+
 def _state_table(docs: Mapping[str, list[dict[str, Any]]], block_topics: list[str]) -> pd.DataFrame:
-    blocks = {t: docs[t] for t in block_topics if docs.get(t)}
+    blocks = {t: pd.DataFrame(_block_columns(docs[t])) for t in block_topics if docs.get(t)}
+    return _merge_blocks(blocks)
+
+
+def _merge_blocks(blocks: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
+    """The base block's rows (``range``) with each other block's nearest sample merged in."""
     if not blocks:
         return pd.DataFrame(columns=list(_ROW_KEYS))
     base_topic = topics.log_block_topic("range")
     if base_topic not in blocks:
         base_topic = sorted(blocks)[0]
-    table = pd.DataFrame(_block_columns(blocks[base_topic]))
-    table = table.sort_values("host_receive_ns", kind="stable")
+    table = blocks[base_topic].sort_values("host_receive_ns", kind="stable")
     for topic in sorted(set(blocks) - {base_topic}):
-        other = pd.DataFrame(_block_columns(blocks[topic]))
-        other = other.sort_values("host_receive_ns", kind="stable")
+        other = blocks[topic].sort_values("host_receive_ns", kind="stable")
         other = other.drop(columns=["tick", "epoch"])
         table = pd.merge_asof(table, other, on="host_receive_ns", direction="nearest")
     return table.reset_index(drop=True)
