@@ -53,7 +53,12 @@ from schemas.acquisition import Characteristics
 
 MAX_JPEG_SIDE_PX = 4096  # the GAP8 sends 324 x 244; the dataset's width/height are int16
 
-BATCH_ROWS = 64  # rows per Parquet record batch: ~64 x 3 kB JPEGs in memory per worker
+# Rows per Parquet row group (one record batch, written at once): a whole acquisition of the
+# paper's size (~220 frames) is one row group per split. Each write costs per column (32 columns,
+# zstd), so 64-row groups took twice the time. A batch is also flushed at BATCH_BYTES of images
+# (and pixels), which bounds the memory of a worker, whatever the frame count.
+BATCH_ROWS = 1024
+BATCH_BYTES = 16 << 20
 # zstd for every column but the JPEGs (already compressed: zstd would cost a third of the
 # Parquet writing for ~9 % of their bytes, and the trainer's reads would pay it again), and no
 # dictionary for them (every image is unique; the writer would hash them all to find out)
@@ -80,6 +85,7 @@ class LabelledAcquisition:
     emulated: bool
     frames: pd.DataFrame  # labeling.load.FRAME_COLUMNS + labels
     report: LabelReport
+    files: dict[str, str]  # dataset-relative path -> sha256 of the files written (state log)
 
 
 @dataclass(frozen=True, slots=True)
@@ -89,6 +95,7 @@ class WrittenAcquisition:
     acquisition_id: str
     rows: pd.DataFrame  # split, yaw_rate, collision, label_bin, augmented
     n_missing_image: int  # kept frames whose /camera/image was absent or undecodable
+    files: dict[str, str]  # dataset-relative path -> sha256 of the Parquet files written
 
 
 @dataclass(frozen=True, slots=True)
@@ -102,6 +109,16 @@ class BuildOutcome:
     @property
     def rows(self) -> pd.DataFrame:
         return pd.concat([w.rows for w in self.written], ignore_index=True)
+
+    @property
+    def files(self) -> dict[str, str]:
+        """sha256 of every data file, hashed by the worker that wrote it (in parallel)."""
+        files: dict[str, str] = {}
+        for labelled in self.acquisitions:
+            files.update(labelled.files)
+        for written in self.written:
+            files.update(written.files)
+        return files
 
 
 def sha256_file(path: Path) -> str:
@@ -119,9 +136,11 @@ def label_acquisition(path: Path, config: BuildConfig, root: Path) -> LabelledAc
     frames, report = label_frames(acq.frames, config.collision, config.yaw, acq.overrides)
     frames.insert(0, "acquisition_id", acq.acquisition_id)
     states = acq.states if acq.states is not None else pd.DataFrame()
+    relative = f"{STATES_DIR}/{acq.acquisition_id}{STATES_SUFFIX}"
     try:
         (root / STATES_DIR).mkdir(parents=True, exist_ok=True)
-        states.to_feather(root / STATES_DIR / f"{acq.acquisition_id}{STATES_SUFFIX}")
+        states.to_feather(root / relative)
+        files = {relative: sha256_file(root / relative)}
     except OSError as err:
         raise DatasetError(
             f"cannot write the state log of {acq.acquisition_id!r} into the dataset: {err}; "
@@ -136,6 +155,7 @@ def label_acquisition(path: Path, config: BuildConfig, root: Path) -> LabelledAc
         emulated=acq.emulated,
         frames=frames,
         report=report,
+        files=files,
     )
 
 
@@ -201,6 +221,7 @@ class _Rows:
         self.augmentation: list[str | None] = []
         self.source_frame_seq: list[int | None] = []
         self.pixels: list[bytes] | None = [] if pixels else None
+        self.n_bytes = 0  # of the images and pixels held
 
     def __len__(self) -> int:
         return len(self.source)
@@ -208,7 +229,8 @@ class _Rows:
 
 class _PartWriters:
     """One Parquet file per split for one acquisition, opened on first use, written in batches
-    of BATCH_ROWS rows (one row group each), built column-wise from the planned table."""
+    of up to BATCH_ROWS rows / BATCH_BYTES (one row group each), built column-wise from the
+    planned table."""
 
     def __init__(
         self,
@@ -225,6 +247,7 @@ class _PartWriters:
         self.constants = {"acquisition_id": acquisition_id, **constants}
         self.pixels = PIXELS_COLUMN in schema.names
         self.writers: dict[str, pq.ParquetWriter] = {}
+        self.paths: dict[str, Path] = {}
         self.buffers: dict[str, _Rows] = {s: _Rows(self.pixels) for s in SPLITS}
 
     def rows(self, split: str) -> _Rows:
@@ -232,7 +255,8 @@ class _PartWriters:
         return self.buffers[split]
 
     def added(self, split: str) -> None:
-        if len(self.buffers[split]) >= BATCH_ROWS:
+        rows = self.buffers[split]
+        if len(rows) >= BATCH_ROWS or rows.n_bytes >= BATCH_BYTES:
             self._flush(split)
 
     def _batch(self, rows: _Rows) -> pa.RecordBatch:
@@ -266,8 +290,9 @@ class _PartWriters:
         if split not in self.writers:
             directory = self.root / DATA_DIR / f"{PARTITION_KEY}={split}"
             directory.mkdir(parents=True, exist_ok=True)
+            self.paths[split] = directory / f"{self.acquisition_id}.parquet"
             self.writers[split] = pq.ParquetWriter(
-                directory / f"{self.acquisition_id}.parquet",
+                self.paths[split],
                 self.schema,
                 compression={f.name: _compression(f.name) for f in self.schema},
                 use_dictionary=[f.name for f in self.schema if f.name not in _RAW_COLUMNS],
@@ -353,8 +378,10 @@ def write_acquisition(
             rows.yaw_rate.append(yaw_rate)
             rows.augmentation.append(None)
             rows.source_frame_seq.append(None)
+            rows.n_bytes += len(jpeg)
             if rows.pixels is not None and pixels is not None:
                 rows.pixels.append(pixels)
+                rows.n_bytes += len(pixels)
             parts.added(split)
             labels.append((split, yaw_rate, collision, False))
             if not augmenting or gray is None:
@@ -367,6 +394,7 @@ def write_acquisition(
                 rows.source.append(i)
                 rows.copy_index.append(copy)
                 rows.image.append(encode_jpeg(copy_image, aug.jpeg_quality))
+                rows.n_bytes += len(rows.image[-1]) + (copy_image.size if side else 0)
                 rows.width.append(params.crop_size_px)
                 rows.height.append(params.crop_size_px)
                 rows.yaw_rate.append(copy_yaw)
@@ -387,7 +415,8 @@ def write_acquisition(
         rows_table["collision"].to_numpy(dtype=np.int8),
     )
     rows_table.insert(0, "acquisition_id", labelled.acquisition_id)
-    return WrittenAcquisition(labelled.acquisition_id, rows_table, len(position) - len(seen))
+    files = {path.relative_to(root).as_posix(): sha256_file(path) for path in parts.paths.values()}
+    return WrittenAcquisition(labelled.acquisition_id, rows_table, len(position) - len(seen), files)
 
 
 def _map(

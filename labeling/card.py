@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import string
+from collections.abc import Mapping
 from datetime import UTC, datetime
 from importlib import metadata as importlib_metadata
 from pathlib import Path
@@ -51,12 +52,19 @@ def tool_version() -> str:
         return "0+unknown"
 
 
-def content_files(root: Path) -> dict[str, str]:
-    """Relative path -> sha256 of every data file, sorted by path."""
+def content_files(root: Path, known: Mapping[str, str] | None = None) -> dict[str, str]:
+    """Relative path -> sha256 of every data file, sorted by path (``known``: hashes taken by
+    the workers right after writing; a file they did not report is hashed here)."""
+    known = known or {}
     files = sorted(
         p for d in (DATA_DIR, STATES_DIR) if (root / d).is_dir() for p in (root / d).rglob("*")
     )
-    return {p.relative_to(root).as_posix(): sha256_file(p) for p in files if p.is_file()}
+    hashes: dict[str, str] = {}
+    for path in files:
+        if path.is_file():
+            relative = path.relative_to(root).as_posix()
+            hashes[relative] = known.get(relative) or sha256_file(path)
+    return hashes
 
 
 def content_hash(files: dict[str, str]) -> str:
@@ -296,7 +304,7 @@ def write_card_and_manifest(
     split_table, shares = _split_table(rows, acq_split)
     _plot_histogram(rows, test_baselines, root / HISTOGRAM_FILE)
     balance = outcome.plan.balance
-    files = content_files(root)
+    files = content_files(root, outcome.files)
     config = outcome.config
     manifest: dict[str, Any] = {
         "format": "dronet-collect dataset",
