@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 from typing import Any, cast
 
+import cv2
 import duckdb
 import numpy as np
 import pandas as pd
@@ -290,3 +291,20 @@ def test_yaw_zero_share_after_balancing_is_the_target(sessions: Path, tmp_path: 
     originals = _read(tmp_path / "ds").query("augmentation.isnull()", engine="python")
     share = float(np.mean(originals["yaw_rate"] == 0.0))
     assert abs(share - 0.2) <= 0.02
+
+
+def test_manifest_hashes_are_the_files_on_disk(dataset: Path) -> None:
+    # the workers hash what they write; the manifest must list exactly the files there are
+    from labeling.card import content_files
+
+    manifest = json.loads((dataset / "manifest.json").read_text())
+    assert manifest["files"] == content_files(dataset)
+    assert any(rel.startswith("states/") for rel in manifest["files"])
+    assert any(rel.startswith("data/split=train/") for rel in manifest["files"])
+
+
+def test_histogram_is_a_png_of_the_plot_size(dataset: Path) -> None:
+    png = np.frombuffer((dataset / "yaw_rate_histogram.png").read_bytes(), dtype=np.uint8)
+    image = cv2.imdecode(png, cv2.IMREAD_COLOR)
+    assert image is not None and image.shape == (360, 640, 3)
+    assert len(np.unique(image.reshape(-1, 3), axis=0)) > 3  # axes, text and three splits

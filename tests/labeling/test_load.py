@@ -6,6 +6,7 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import pandas as pd
 import pytest
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
@@ -160,3 +161,76 @@ def test_a_resynced_recording_stands_for_its_original(tmp_path: Path) -> None:
     acq = load_acquisition(resynced)
     assert acq.acquisition_id == "acq0"
     assert acq.overrides is not None and 1 in acq.overrides.frames
+
+
+def _block_messages(n: int, **overrides: bytes) -> list[bytes]:
+    """Log-block messages as the recorder writes them (compact JSON, one object each)."""
+    rows = []
+    for i in range(n):
+        rows.append(
+            overrides.get(
+                str(i),
+                b'{"tick":%d,"tick_raw":%d,"epoch":0,"host_receive_ns":%d,'
+                b'"range":{"front":%d},"controller":{"yawRate":%r}}'
+                % (i, i, 1_000_000 * i + 7, 1000 + i, 0.5 * i - 3.25),
+            )
+        )
+    return rows
+
+
+@pytest.mark.parametrize(
+    "case",
+    [
+        "regular",
+        "float-in-int-column",  # pandas makes the column float64; Arrow's int64 refuses it
+        "nan",  # Python's json writes NaN; Arrow's reader refuses it
+        "extra-field",
+        "int-in-float-column",  # Arrow reads 2 as 2.0, as pandas does for a mixed column
+        "newline-inside",
+    ],
+)
+def test_state_table_arrow_path_equals_the_message_by_message_decode(case: str) -> None:
+    from labeling.load import _decode_topics, _state_table, _states
+
+    edits = {
+        "regular": {},
+        "float-in-int-column": {
+            "3": b'{"tick":3,"tick_raw":3,"epoch":0,"host_receive_ns":3000007,'
+            b'"range":{"front":1003.5},"controller":{"yawRate":-1.75}}'
+        },
+        "nan": {
+            "2": b'{"tick":2,"tick_raw":2,"epoch":0,"host_receive_ns":2000007,'
+            b'"range":{"front":1002},"controller":{"yawRate":NaN}}'
+        },
+        "extra-field": {
+            "4": b'{"tick":4,"tick_raw":4,"epoch":0,"host_receive_ns":4000007,'
+            b'"range":{"front":1004,"back":5},"controller":{"yawRate":-1.25}}'
+        },
+        "int-in-float-column": {
+            "5": b'{"tick":5,"tick_raw":5,"epoch":0,"host_receive_ns":5000007,'
+            b'"range":{"front":1005},"controller":{"yawRate":2}}'
+        },
+        "newline-inside": {
+            "1": b'{"tick":1,"tick_raw":1,"epoch":0,"host_receive_ns":1000007,\n'
+            b'"range":{"front":1001},"controller":{"yawRate":-2.75}}'
+        },
+    }[case]
+    base = topics.log_block_topic("range")
+    other = topics.log_block_topic("state")
+    raw = {
+        base: _block_messages(8, **edits),
+        other: [
+            b'{"tick":%d,"epoch":0,"host_receive_ns":%d,"stateEstimate":{"x":%r}}'
+            % (i, 2_000_000 * i, 0.1 * i)
+            for i in range(4)
+        ],
+    }
+    path = Path("x.mcap")
+    expected = _state_table(_decode_topics(raw, path), [base, other])
+    got = _states(raw, [base, other], path)
+    pd.testing.assert_frame_equal(got, expected)
+    assert list(got.columns)[:4] == ["tick", "epoch", "host_receive_ns", "range.front"]
+    if case == "nan":
+        assert got["controller.yawRate"].isna().sum() == 1
+    if case == "float-in-int-column":
+        assert got["range.front"].dtype == np.float64
