@@ -36,6 +36,8 @@ from collector.matching import FrameEvent, MatchMessage, OnlineMatcher, StateSam
 from collector.mcap_io import DEFAULT_FLUSH_INTERVAL_NS, PART_SUFFIX, McapSink, PartFile
 from collector.messages import LogLevel, tick_time_ns
 from collector.radio import RadioClient, RadioSample
+from collector.sync_report import TickRateMeter, time_scale_problem
+from collector.sync_types import RANGE_VAR
 from collector.ticks import TickUnwrapper
 from schemas import topics
 from schemas.json_schemas import (
@@ -44,7 +46,7 @@ from schemas.json_schemas import (
     load_schema,
     log_block_json_schema,
 )
-from schemas.wire import LOG_BLOCKS, LogBlockSpec
+from schemas.wire import LOG_BLOCKS, TICK_PERIOD_NS, LogBlockSpec
 
 POSE_VARIABLES = ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "stateEstimate.yaw")
 CAMERA_PROTOCOL = "pulp-dronet frame streamer over TCP (NINA order A/B detected per frame)"
@@ -135,6 +137,10 @@ class RecordingSession:
         self.config = config
         self.matcher = matcher
         self.unwrapper = TickUnwrapper()
+        # the matcher's time scale against the log's tick rate (checked once, after ~10 s)
+        self.rate_block = next((b.name for b in config.blocks if RANGE_VAR in b.variables), None)
+        self.rate = TickRateMeter()
+        self.rate_checked = False
         self.frames = self.images = self.samples = self.matches = 0
         self.camera_epoch = 0
         self.last_counters = DecoderCounters()
@@ -176,6 +182,8 @@ class RecordingSession:
                 f"epoch: STM32 tick went back to {raw.tick_raw} (reboot), epoch {unwrapped.epoch}",
                 raw.host_receive_ns,
             )
+        if raw.block == self.rate_block and not self.rate_checked:
+            self._check_tick_rate(raw.tick_raw, raw.host_receive_ns)
         sample = StateSample(
             raw.block,
             unwrapped.tick,
@@ -200,6 +208,25 @@ class RecordingSession:
             )
         if self.matcher is not None:
             self.write_matches(self.matcher.add_state(sample))
+
+    def _check_tick_rate(self, tick_raw: int, host_ns: int) -> None:
+        """Warn once when the ticks run at another time scale than the matcher's (an emulator
+        at --time-scale K recorded without ``--meta emulator.time_scale=K``: the clock lines
+        are refused as implausible and a third of the frames go unmatched, segment by segment)."""
+        self.rate.push(tick_raw, host_ns)
+        if self.rate.ticks < 640:
+            return
+        self.rate_checked = True
+        raw = self.config.metadata.get(topics.META_EMULATOR, {}).get("time_scale", "1")
+        try:
+            configured = float(raw)
+        except ValueError:
+            return
+        if not configured > 0:
+            return
+        problem = time_scale_problem(self.rate.scale(TICK_PERIOD_NS), configured)
+        if problem is not None:
+            self.log("warning", f"sync: {problem}; then `dronet-collect resync`", host_ns)
 
     def _frame(self, frame: DecodedFrame) -> None:
         t_host = frame.host_receive_ns

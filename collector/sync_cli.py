@@ -10,9 +10,15 @@ import typer
 from rich.progress import Progress
 
 from collector.errors import SyncError
-from collector.sync import SyncConfig, synchronise
+from collector.sync import RANGE_VAR, SyncConfig, synchronise
 from collector.sync_io import config_for, read_recording, write_resynced
-from collector.sync_report import format_sync_quality, implausible_epochs, sync_quality
+from collector.sync_report import (
+    format_sync_quality,
+    implausible_epochs,
+    measured_time_scale,
+    sync_quality,
+    time_scale_problem,
+)
 
 app = typer.Typer()
 
@@ -70,8 +76,17 @@ def resync_command(
             if time_scale <= 0:
                 raise SyncError(f"--time-scale {time_scale!r} must be > 0")
             base = replace(base, time_scale=time_scale)
+        config = config_for(recording, base)
+        primary = next((t for t in recording.states if RANGE_VAR in t.values), None)
+        if primary is not None:
+            measured = measured_time_scale(
+                primary.tick_raw, primary.host_ns, config.nominal_tick_ns
+            )
+            problem = time_scale_problem(measured, config.time_scale)
+            if problem is not None:
+                raise SyncError(f"{str(file)!r}: {problem}")
         progress.update(task, description="matching")
-        result = synchronise(recording.frames, recording.states, config_for(recording, base))
+        result = synchronise(recording.frames, recording.states, config)
         problem = implausible_epochs(
             result.summary.state_epochs, result.summary.camera_epochs, recording.duration_ns()
         )

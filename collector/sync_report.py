@@ -11,6 +11,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 
 import numpy as np
+from numpy.typing import NDArray
 
 from collector.sync_match import SyncMatch
 
@@ -122,3 +123,64 @@ def implausible_epochs(state_epochs: int, camera_epochs: int, duration_ns: int) 
                 f"{allowed} are plausible)"
             )
     return None
+
+
+# A real GAP8 tick drifts by a few 1000 ppm; further off than this, the recording's time scale
+# (the emulator's --time-scale, metadata `emulator.time_scale`) is not the one it was made at.
+TIME_SCALE_TOLERANCE = 0.05
+
+
+class TickRateMeter:
+    """Device ns per host ns that makes the log's ticks nominal, message by message.
+
+    Over consecutive messages (arrival order) that step 0–64 ticks forward (no wrap, reboot or
+    late packet) the host time and tick steps are summed, so host delays count at the ends of
+    each run only. Ticks 1, 3, 5 received 15 ms apart at a 15 ms nominal tick: 2.0.
+    """
+
+    __slots__ = ("_host_ns", "_last", "_ticks")
+
+    def __init__(self) -> None:
+        self._last: tuple[int, int] | None = None
+        self._ticks = 0
+        self._host_ns = 0
+
+    @property
+    def ticks(self) -> int:
+        return self._ticks
+
+    def push(self, tick_raw: int, host_ns: int) -> None:
+        if self._last is not None:
+            d_tick, d_host = tick_raw - self._last[0], host_ns - self._last[1]
+            if 0 <= d_tick <= 64 and d_host >= 0:
+                self._ticks += d_tick
+                self._host_ns += d_host
+        self._last = (tick_raw, host_ns)
+
+    def scale(self, nominal_tick_ns: int) -> float:
+        """NaN below 64 ticks of data."""
+        if self._ticks < 64 or self._host_ns <= 0:
+            return math.nan
+        return nominal_tick_ns * self._ticks / self._host_ns
+
+
+def measured_time_scale(
+    tick_raw: NDArray[np.int64], host_ns: NDArray[np.int64], nominal_tick_ns: int
+) -> float:
+    """:class:`TickRateMeter` over one log block in arrival order."""
+    meter = TickRateMeter()
+    for tick, host in zip(np.asarray(tick_raw).tolist(), np.asarray(host_ns).tolist(), strict=True):
+        meter.push(int(tick), int(host))
+    return meter.scale(nominal_tick_ns)
+
+
+def time_scale_problem(measured: float, configured: float) -> str | None:
+    """What is wrong when the ticks say another time scale than the configured one."""
+    if not math.isfinite(measured) or abs(measured / configured - 1) <= TIME_SCALE_TOLERANCE:
+        return None
+    return (
+        f"the STM32 tick runs {measured / configured:.2f}x as fast as time scale {configured:g} "
+        f"implies (a real drone's drifts < 1 %): recorded from an emulator at --time-scale "
+        f"{measured:.3g}? pass --time-scale {measured:.3g} (and record with --meta "
+        f"emulator.time_scale=K)"
+    )

@@ -9,10 +9,18 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from foxglove_schemas_protobuf.Log_pb2 import Log
 from mcap.reader import make_reader
 
 from collector.sync_io import read_matches
-from tests.collector.conftest import DRONET, Emulator, start_emulator, start_recorder
+from schemas import topics
+from tests.collector.conftest import (
+    DRONET,
+    Emulator,
+    inspect_json,
+    start_emulator,
+    start_recorder,
+)
 
 pytestmark = pytest.mark.slow
 
@@ -80,3 +88,42 @@ def test_online_equals_resync_and_nothing_matches_across_a_reboot(
     kept = {m.frame_tick for m in matched}
     recorded = {m.frame_tick for m in matches}
     assert np.mean([t in kept for t in before.index if t in recorded]) > 0.9
+
+
+def test_a_recording_made_without_the_emulators_time_scale_is_flagged_and_resync_says_which(
+    tmp_path: Path, emulator_factory: list[Emulator]
+) -> None:
+    """The ~25-30 % of frames unmatched "in a periodic pattern" of session 2: an emulator at
+    --time-scale K recorded without ``--meta emulator.time_scale=K``. The matcher then runs at
+    1x, every segment's tick→host line is 1/K off nominal and refused as implausible, and the
+    frames at each ~1 s segment's ends come out inconsistent. The recorder now logs it, resync
+    refuses to guess (exit 2, the scale to pass), and with the scale every frame matches."""
+    emulator = start_emulator(tmp_path, "--time-scale", "4", "--seed", "5")
+    emulator_factory.append(emulator)
+    out = tmp_path / "sessions"
+    recorder = start_recorder(emulator, out, "--name", "noscale", "--duration", "6")
+    assert recorder.wait(timeout=180) == 0, recorder.stderr.read() if recorder.stderr else ""
+    assert emulator.stop() == 0, emulator.log_tail()
+    mcap = out / "noscale.mcap"
+    assert inspect_json(mcap)["anomalies"].get("collector log: sync", 0) >= 1
+    with mcap.open("rb") as stream:
+        logs = [
+            Log.FromString(m.data).message
+            for _, _, m in make_reader(stream).iter_messages(topics=[topics.COLLECTOR_LOG])
+        ]
+    assert any("tick runs 4.0" in line or "tick runs 3.9" in line for line in logs), logs
+    refused = subprocess.run(
+        [DRONET, "resync", str(mcap), "-o", str(tmp_path / "r1.mcap")],
+        capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert refused.returncode == 2, refused.stderr
+    assert "pass --time-scale 4" in refused.stderr or "pass --time-scale 3.9" in refused.stderr
+    assert not (tmp_path / "r1.mcap").exists()
+    done = subprocess.run(
+        [DRONET, "resync", str(mcap), "-o", str(tmp_path / "r4.mcap"), "--time-scale", "4"],
+        capture_output=True, text=True, timeout=120, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    matches, _meta = read_matches(tmp_path / "r4.mcap")
+    assert len(matches) > 30
+    assert sum(m.matched for m in matches) >= 0.95 * len(matches)
