@@ -77,14 +77,6 @@ def resync_command(
                 raise SyncError(f"--time-scale {time_scale!r} must be > 0")
             base = replace(base, time_scale=time_scale)
         config = config_for(recording, base)
-        primary = next((t for t in recording.states if RANGE_VAR in t.values), None)
-        if primary is not None:
-            measured = measured_time_scale(
-                primary.tick_raw, primary.host_ns, config.nominal_tick_ns
-            )
-            problem = time_scale_problem(measured, config.time_scale)
-            if problem is not None:
-                raise SyncError(f"{str(file)!r}: {problem}")
         progress.update(task, description="matching")
         result = synchronise(recording.frames, recording.states, config)
         problem = implausible_epochs(
@@ -94,6 +86,14 @@ def resync_command(
             raise SyncError(
                 f"{str(file)!r}: {problem}; the ticks are corrupt: pass the original recording"
             )
+        primary = next((t for t in recording.states if RANGE_VAR in t.values), None)
+        if primary is not None:
+            measured = measured_time_scale(
+                primary.tick_raw, primary.host_ns, config.nominal_tick_ns
+            )
+            problem = time_scale_problem(measured, config.time_scale)
+            if problem is not None:
+                raise SyncError(f"{str(file)!r}: {problem}")
         progress.update(task, description="writing")
         metadata = result.summary.to_metadata()
         write_resynced(file, target, result.matches, metadata)

@@ -133,7 +133,7 @@ TIME_SCALE_TOLERANCE = 0.05
 class TickRateMeter:
     """Device ns per host ns that makes the log's ticks nominal, message by message.
 
-    Over consecutive messages (arrival order) that step 0–64 ticks forward (no wrap, reboot or
+    Over consecutive messages (arrival order) that step 0–8 ticks forward (no wrap, reboot or
     late packet) the host time and tick steps are summed, so host delays count at the ends of
     each run only. Ticks 1, 3, 5 received 15 ms apart at a 15 ms nominal tick: 2.0.
     """
@@ -152,7 +152,7 @@ class TickRateMeter:
     def push(self, tick_raw: int, host_ns: int) -> None:
         if self._last is not None:
             d_tick, d_host = tick_raw - self._last[0], host_ns - self._last[1]
-            if 0 <= d_tick <= 64 and d_host >= 0:
+            if 0 <= d_tick <= 8 and d_host >= 0:
                 self._ticks += d_tick
                 self._host_ns += d_host
         self._last = (tick_raw, host_ns)
