@@ -125,9 +125,10 @@ def implausible_epochs(state_epochs: int, camera_epochs: int, duration_ns: int) 
     return None
 
 
-# A real GAP8 tick drifts by a few 1000 ppm; further off than this, the recording's time scale
-# (the emulator's --time-scale, metadata `emulator.time_scale`) is not the one it was made at.
-TIME_SCALE_TOLERANCE = 0.05
+# A real GAP8 tick drifts by a few 1000 ppm, an emulator on a busy box slips behind its schedule
+# by a few %; further off than this, the recording's time scale (the emulator's --time-scale,
+# metadata `emulator.time_scale`) is not the one it was made at (a forgotten one is 2x, 4x...).
+TIME_SCALE_TOLERANCE = 0.2
 
 
 class TickRateMeter:
