@@ -10,10 +10,13 @@ recorder gets 2 s to drain its sockets and is stopped. "Kept" = every JPEG the e
 in ``/camera/image`` byte for byte (CRC-32) and every LOGDATA packet it sent is in a log-block
 topic (by 24-bit tick). Baseline, same run: what the emulator delivered (its own limit at high K
 on this machine, reported beside each scale). CPU share: /proc utime+stime of the recorder
-process (all threads) over a 15 s window at 1x, in % of one core.
+process (all threads) over a 15 s window at 1x, in % of one core; and at every scale the
+recorder's CPU seconds per simulated second (the figure that moves least with the machine's
+load: a loaded box stretches wall time, not the work per sample).
 
     .venv/bin/python benchmarks/bench_recorder_headroom.py                 # full (~3 min)
     .venv/bin/python benchmarks/bench_recorder_headroom.py --quick         # smoke: 2 short runs
+    .venv/bin/python benchmarks/bench_recorder_headroom.py --scales 10     # 1x and 10x only
 """
 
 from __future__ import annotations
@@ -65,6 +68,7 @@ def fly(tmp: Path, scale: float, sim_s: float, name: str, *, replay: bool) -> di
         "frames_per_s": result.frames_sent / elapsed,
         "samples_per_s": result.samples_sent / elapsed,
         "recorder_cpu_pct": 100 * cpu_rec / elapsed,
+        "recorder_cpu_s_per_sim_s": cpu_rec / (elapsed * scale),
         "emulator_cpu_pct": 100 * cpu_emu / elapsed,
     }
 
@@ -74,8 +78,14 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="smoke run: 3 s windows, 2 scales")
     parser.add_argument("--sim-s", type=float, default=30.0, help="simulated s per scale")
     parser.add_argument("--cpu-s", type=float, default=15.0, help="wall s of the 1x CPU window")
+    parser.add_argument(
+        "--scales",
+        type=int,
+        nargs="+",
+        help=f"time-scales to fly (default {' '.join(map(str, SCALES))})",
+    )
     args = parser.parse_args()
-    scales: tuple[int, ...] = SCALES
+    scales: tuple[int, ...] = tuple(args.scales) if args.scales else SCALES
     sim_s, cpu_s = args.sim_s, args.cpu_s
     if args.quick:
         sim_s, cpu_s, scales = 3.0, 2.0, (10, 20)
@@ -103,20 +113,22 @@ def main() -> None:
     print()
     print(
         "| time-scale | frames kept | samples kept | source rate / nominal (baseline) "
-        "| frame/s | samples/s (3 blocks) | recorder CPU | emulator CPU |"
+        "| frame/s | samples/s (3 blocks) | recorder CPU | recorder CPU s / sim s "
+        "| emulator CPU |"
     )
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in [one_x, *runs]:
         if "error" in r:
             print(
-                f"| {r['time_scale']:g}x | links did not come up: {r['error'][:60]} | | | | | | |"
+                f"| {r['time_scale']:g}x | links did not come up: {r['error'][:60]} | | | | | | | |"
             )
             continue
         print(
             f"| {r['time_scale']:g}x | {r['frames_kept']}/{r['frames_sent']} "
             f"| {r['samples_kept']}/{r['samples_sent']} | {r['emulator_delivered']:.0%} "
             f"| {r['frames_per_s']:.0f} | {r['samples_per_s']:.0f} "
-            f"| {r['recorder_cpu_pct']:.0f} % | {r['emulator_cpu_pct']:.0f} % |"
+            f"| {r['recorder_cpu_pct']:.0f} % | {r['recorder_cpu_s_per_sim_s']:.3f} "
+            f"| {r['emulator_cpu_pct']:.0f} % |"
         )
     print()
     limit = "" if len(passed) < len(runs) else " (every scale tried passed: a lower bound)"
@@ -136,8 +148,8 @@ def main() -> None:
         f"| recorder CPU at 1x ({cpu_s:g} s window) | {one_x['recorder_cpu_pct']:.1f} % of one "
         f"core | | |"
     )
-    if args.quick:
-        return  # a smoke run leaves the last real results alone
+    if args.quick or args.scales:
+        return  # a smoke run or a partial one leaves the last real results alone
     write_result(
         "recorder_headroom",
         {"sim_s": sim_s, "cpu_window_s": cpu_s, "one_x": one_x, "runs": runs, "best_x": best},

@@ -275,12 +275,17 @@ def accuracy() -> None:
     notes = []
     calibrated_ns: int | None = None
     keep = os.environ.get("BENCH_SYNC_KEEP")  # a directory to keep the recordings in
+    # BENCH_SYNC_REUSE=1 with BENCH_SYNC_KEEP: score the recordings kept there by an earlier run
+    # again (resync of the same bytes: compares two versions of the sync code, not two flights)
+    reuse = bool(keep and os.environ.get("BENCH_SYNC_REUSE"))
     with tempfile.TemporaryDirectory() as tmp:
         if keep:
             tmp = keep
             Path(tmp).mkdir(parents=True, exist_ok=True)
         for name, scenario, duration, scale, faults in runs:
-            mcap, truth = run_acquisition(Path(tmp), name, scenario, duration, scale, faults)
+            mcap, truth = Path(tmp) / f"{name}.mcap", Path(tmp) / f"{name}-truth"
+            if not (reuse and mcap.exists() and truth.is_dir()):
+                mcap, truth = run_acquisition(Path(tmp), name, scenario, duration, scale, faults)
             offline, online, anchor, line = evaluate(mcap, truth, config)
             print(_row(f"{name}: ours (resync, default)", offline))
             print(_row(f"{name}: ours (online, as recorded)", online))

@@ -140,9 +140,18 @@ class DecoderCounters:
 
 
 def jpeg_decodes(jpeg: bytes, width: int, height: int) -> bool:
-    """True when OpenCV decodes ``jpeg`` to a ``height``×``width`` image."""
-    image = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
-    return image is not None and image.shape[:2] == (height, width)
+    """True when OpenCV decodes ``jpeg`` to a ``height``×``width`` image.
+
+    Decoded at 1/8 scale (libjpeg's DCT scaling: every Huffman code is still decoded, only the
+    DC of each block is transformed; ~0.1 ms against ~0.2 ms at full size): libjpeg's fatal
+    errors (header, tables) are the same at any scale (a test holds the two to the same answer
+    on damaged JPEGs), and the size is checked in blocks: ``ceil(height/8)``×``ceil(width/8)``.
+    """
+    try:
+        image = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_REDUCED_GRAYSCALE_8)
+    except cv2.error:  # e.g. a header declaring more pixels than OpenCV allows
+        return False
+    return image is not None and image.shape[:2] == (-(-height // 8), -(-width // 8))
 
 
 # last tick, typical step, epoch, gaps, missing frames, epochs, typical size

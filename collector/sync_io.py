@@ -40,7 +40,13 @@ F64 = NDArray[np.float64]
 
 class ImageMotion:
     """Per decoded frame: horizontal shift against the previous decodable one (px) and the
-    mean linear intensity (the auto exposure's input; NaN when the JPEG does not decode)."""
+    mean linear intensity (the auto exposure's input; NaN when the JPEG does not decode).
+
+    ~0.5 ms CPU per 324×244 frame, was ~1 ms (the decode ~0.17 ms of it): the column profile
+    is computed in 8 bits and float32 by OpenCV, the mean from OpenCV's histogram. Decoding at
+    reduced size (libjpeg's DCT scaling) would save little more: the Huffman decoding, which
+    every scale needs, dominates (CPU: full 0.17 ms, IMREAD_REDUCED_GRAYSCALE_2 0.15, _4 0.12).
+    """
 
     def __init__(self) -> None:
         self._previous: F64 | None = None
@@ -48,7 +54,7 @@ class ImageMotion:
 
     def shift_px(self, jpeg: bytes) -> float:
         gray = _decode(jpeg)
-        self.mean_linear = math.nan if gray is None else linear_mean(gray)
+        self.mean_linear = math.nan if gray is None else _mean_linear(gray)
         profile = None if gray is None else column_profile(gray)
         if profile is not None and not profile.size:
             profile = None
@@ -56,6 +62,19 @@ class ImageMotion:
         if profile is None or previous is None:
             return math.nan
         return profile_shift_px(previous, profile)
+
+
+# linear_mean of each grey level: its table, taken from it (one definition of the curve)
+_LUT = np.asarray([linear_mean(np.full((1, 1), v, dtype=np.uint8)) for v in range(256)])
+
+
+def _mean_linear(gray: NDArray[np.uint8]) -> float:
+    """:func:`~collector.sync_exposure.linear_mean` through OpenCV's histogram (~0.1 ms for
+    324×244 against ~0.35 ms for numpy's ``bincount``; the same counts, the same table)."""
+    if gray.size == 0:
+        return math.nan
+    counts = cv2.calcHist([gray], [0], None, [256], [0, 256]).ravel().astype(np.float64)
+    return float(counts @ _LUT) / gray.size
 
 
 def _decode(jpeg: bytes) -> NDArray[np.uint8] | None:

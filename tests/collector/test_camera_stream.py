@@ -5,6 +5,7 @@ from __future__ import annotations
 import itertools
 import zlib
 
+import cv2
 import numpy as np
 import pytest
 from hypothesis import given, settings
@@ -14,6 +15,7 @@ from collector.camera_stream import (
     DecodedFrame,
     FrameStatus,
     StreamDecoder,
+    jpeg_decodes,
     parse_header,
 )
 from schemas.wire import NinaOrder
@@ -290,3 +292,45 @@ def test_every_frame_is_walked_so_a_slightly_cut_scan_among_good_ones_is_truncat
     statuses = [f.status for f in frames]
     assert statuses == [FrameStatus.OK] * 12 + [FrameStatus.TRUNCATED, FrameStatus.OK]
     assert decoder.counters.truncated == 1 and decoder.counters.gaps == 0
+
+
+def _decodes_at_full_size(jpeg: bytes, width: int, height: int) -> bool:
+    """The check as it was: a full-size decode to ``height``×``width``."""
+    try:
+        image = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_UNCHANGED)
+    except cv2.error:
+        return False
+    return image is not None and image.shape[:2] == (height, width)
+
+
+def test_the_reduced_size_check_rejects_what_libjpeg_rejects() -> None:
+    jpeg = random_jpeg(np.random.default_rng(8), 40, 24)
+    header, entropy = split_jpeg(jpeg)
+    assert jpeg_decodes(jpeg, 40, 24)
+    assert jpeg_decodes(header + entropy[:50] + b"\xff\xd9", 40, 24)  # a cut scan: why we walk
+    assert not jpeg_decodes(jpeg, 48, 24)  # not the size the caller expects
+    assert not jpeg_decodes(jpeg, 40, 32)
+    dqt = jpeg.index(b"\xff\xdb")
+    (length,) = np.frombuffer(jpeg[dqt + 2 : dqt + 4], dtype=">u2")
+    no_tables = jpeg[:dqt] + jpeg[dqt + 2 + int(length) :]  # "quantization table not defined"
+    assert not jpeg_decodes(no_tables, 40, 24)
+    assert not jpeg_decodes(b"\xff\xd8" + b"\x00" * 100, 40, 24)
+    assert not jpeg_decodes(b"", 40, 24)
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    seed=st.integers(0, 2**32 - 1),
+    edits=st.lists(st.tuples(st.integers(0, 1 << 16), st.integers(0, 255)), min_size=1, max_size=4),
+    cut=st.integers(0, 1 << 16),
+)
+def test_the_reduced_size_check_agrees_with_a_full_decode_on_damaged_jpegs(
+    seed: int, edits: list[tuple[int, int]], cut: int
+) -> None:
+    width, height = 8 + seed % 57, 8 + seed % 31
+    jpeg = bytearray(random_jpeg(np.random.default_rng(seed), width, height))
+    for position, value in edits:  # header and entropy bytes alike
+        jpeg[position % len(jpeg)] = value
+    damaged = bytes(jpeg[: max(2, cut % (len(jpeg) + 1))])
+    for data in (bytes(jpeg), damaged):
+        assert jpeg_decodes(data, width, height) == _decodes_at_full_size(data, width, height)
