@@ -53,6 +53,7 @@ from tests.collector.conftest import (
     wait_until_recording,
 )
 from tests.collector.test_record_emulated import _image_keys, _messages
+from tests.faults.sensor_labels import judge_on_logged_tof
 
 # Time-scale 1: rendering a frame costs ~12 ms (~25 ms at load 7), so an emulator at scale 2
 # takes half a core and, four at a time on a loaded 2-core box, falls behind the wall clock.
@@ -63,9 +64,6 @@ RECORD_S = 8  # wall seconds recorded at least
 PARALLEL = 4
 STARTING = threading.Lock()  # flights start one after the other (then fly side by side)
 POSE_TOLERANCE_M = 0.25
-# labels are judged on the logged ToF values within this of the true exposure: one 15 ms tick
-# (the matcher's resolution) plus the exposure estimate's error
-SENSOR_WINDOW_NS = 25_000_000
 REPORT = Path(__file__).resolve().parents[2] / "docs" / "reliability.md"
 # every labelled frame in the dataset once: no balancing, no augmented copies
 BUILD_TOML = "[balance]\nremove_fraction = 0.0\n[augment]\nenabled = false\n"
@@ -290,7 +288,8 @@ def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, 
     disagree = labelled["collision"] != (labelled["range_true_mm"] < threshold_mm).astype(int)
     agree = int((~disagree).sum())
     samples = pd.read_parquet(flight.truth / "samples.parquet")
-    labels_wrong, ambiguous = _sensor_label_errors(labelled_all, samples)
+    judgement = judge_on_logged_tof(labelled_all, samples, BuildConfig().collision)
+    labels_wrong, ambiguous = judgement.wrong, judgement.ambiguous
     injected: dict[str, int] = json.loads((flight.truth / "faults.json").read_text())
     anomalies = _inspect(flight.path)
     stats = _metadata(flight.path)["recording_stats"]
@@ -319,29 +318,6 @@ def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, 
         "counted": " ".join(f"{what}={got}" for what, got, _ in checks) or "-",
         "_checks": checks,
     }
-
-
-def _sensor_label_errors(labelled: pd.DataFrame, samples: pd.DataFrame) -> tuple[int, int]:
-    """(wrong, ambiguous) collision labels against the rule on what the STM32 TRULY logged
-    around each frame's true exposure: the range.front samples (exact values, as sent) within
-    SENSOR_WINDOW_NS of it. Wrong: all those samples give one label and the dataset the other
-    (a match to the wrong sample, across a gap or an epoch, or a labelling error). Ambiguous:
-    a ToF update inside the window (the two labels are one sync quantum apart) or no sample."""
-    rule = BuildConfig().collision
-    rows = samples[samples["range.front"].notna()].sort_values("true_ns")
-    t = rows["true_ns"].to_numpy(np.int64)
-    valid = rows["mRange.rangeStatusFront"].isin(rule.valid_statuses).to_numpy()
-    label = (valid & (rows["range.front"].to_numpy(float) < rule.threshold_mm)).astype(int)
-    wrong = ambiguous = 0
-    for exposure_ns, collision in zip(labelled["exposure_ns"], labelled["collision"], strict=True):
-        lo = np.searchsorted(t, exposure_ns - SENSOR_WINDOW_NS, "left")
-        hi = np.searchsorted(t, exposure_ns + SENSOR_WINDOW_NS, "right")
-        seen = set(label[lo:hi].tolist())
-        if len(seen) != 1:
-            ambiguous += 1
-        elif int(collision) not in seen:
-            wrong += 1
-    return wrong, ambiguous
 
 
 def _metadata(path: Path) -> dict[str, dict[str, str]]:

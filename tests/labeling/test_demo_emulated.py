@@ -8,6 +8,7 @@ import json
 from pathlib import Path
 
 import pandas as pd
+import pyarrow.parquet as pq
 import pytest
 from rich.console import Console
 
@@ -18,6 +19,7 @@ from collector.demo import (
     plan_flights,
     run_demo,
 )
+from tests.faults.sensor_labels import judge_on_logged_tof
 
 
 @pytest.mark.slow
@@ -49,10 +51,25 @@ def test_demo_builds_a_dataset_whose_labels_match_the_truth(tmp_path: Path) -> N
     ]
     scores = collision_agreement(outcome, results)
     assert scores["frames"].sum() >= 50, scores
-    # A frame whose exposure falls within a few ms of the range crossing 2000 mm can get the
-    # other label when the sync is off by that much, which happens on a loaded machine (seen:
-    # 1 of 75 and 2 of 182 frames at load 8 on 2 cores, none when idle): allow 3 %.
-    share = scores["agree"].sum() / scores["frames"].sum()
-    assert share >= 0.97, scores
+    # Labels are judged on the ToF the STM32 logged within 25 ms of each frame's true exposure,
+    # as the fault matrix judges them: the emulated VL53L1x holds each reading 50 ms, so at an
+    # object's edge the logged range lags the geometry and a label against range_true_mm can
+    # be "wrong" while following the sensor, as it must (session 2 loosened the geometric
+    # agreement to 97 % for those frames). Tolerance 0 on the frames with one logged label.
+    data = pq.read_table(
+        root / "dataset" / "data", columns=["acquisition_id", "tick", "collision", "copy_index"]
+    ).to_pandas()
+    data = data[data["copy_index"] == 0]
+    judged = wrong = ambiguous = 0
+    for result in results:
+        truth = pd.read_parquet(result.truth / "frames.parquet", columns=["tick", "exposure_ns"])
+        ours = data[data["acquisition_id"].astype(str) == result.flight.acquisition_id]
+        labelled = ours.merge(truth.drop_duplicates("tick"), on="tick", how="inner")
+        samples = pd.read_parquet(result.truth / "samples.parquet")
+        j = judge_on_logged_tof(labelled, samples, outcome.config.collision)
+        judged, wrong, ambiguous = judged + j.judged, wrong + j.wrong, ambiguous + j.ambiguous
+    print(f"demo labels on the logged ToF: {judged} judged, {wrong} wrong, {ambiguous} ambiguous")
+    assert judged >= 50 and ambiguous <= 0.2 * (judged + ambiguous), (judged, ambiguous)
+    assert wrong == 0, (wrong, judged, ambiguous, scores)
     truth = pd.read_parquet(results[0].truth / "frames.parquet")
     assert {"tick", "range_true_mm"} <= set(truth.columns)
