@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import json
+import math
 from dataclasses import dataclass, fields
 
 import cv2
@@ -33,6 +34,17 @@ class AugmentParams:
 
     def to_json(self) -> str:
         """Canonical JSON (sorted keys), the ``augmentation`` column."""
+        floats = (self.blur_sigma_px, self.brightness, self.vignetting)
+        ints = (self.crop_size_px, self.crop_x, self.crop_y)
+        if all(type(v) is float and math.isfinite(v) for v in floats) and all(
+            type(v) is int for v in ints
+        ):  # what json.dumps writes, formatted directly (float repr, sorted keys): 5x faster
+            return (
+                f'{{"blur_sigma_px":{self.blur_sigma_px!r},"brightness":{self.brightness!r},'
+                f'"crop_size_px":{self.crop_size_px},"crop_x":{self.crop_x},'
+                f'"crop_y":{self.crop_y},"flip":{"true" if self.flip else "false"},'
+                f'"vignetting":{self.vignetting!r}}}'
+            )
         values = {name: getattr(self, name) for name in _PARAM_FIELDS}  # asdict deep-copies
         return json.dumps(values, sort_keys=True, separators=(",", ":"))
 
@@ -68,20 +80,18 @@ def augment_image(image: NDArray[np.uint8], params: AugmentParams) -> NDArray[np
     if out.shape != (s, s):
         raise ValueError(f"crop {params!r} does not fit an image of shape {image.shape!r}")
     if params.flip:
-        out = out[:, ::-1]
-    work = out.astype(np.float32) * np.float32(params.brightness)
+        out = np.asarray(cv2.flip(out, 1), dtype=np.uint8)  # contiguous: a faster conversion
+    # float32 throughout: u8 -> float32 is exact, then one IEEE multiply per gain, in place
+    work = np.multiply(out, np.float32(params.brightness), dtype=np.float32)
     if params.vignetting > 0:
-        work *= _vignette(s, params.vignetting)
+        gain = np.multiply(_radius2(s), np.float32(params.vignetting))  # 1 - v (r/r_corner)^2
+        np.subtract(np.float32(1.0), gain, out=gain)
+        np.multiply(work, gain, out=work)
     if params.blur_sigma_px > 0:
         work = np.asarray(cv2.GaussianBlur(work, (0, 0), params.blur_sigma_px), dtype=np.float32)
     # work >= 0 (gains > 0, vignetting <= 1): |x| rounded half-even and saturated is exactly
     # np.clip(np.rint(work), 0, 255), in one pass instead of three
     return np.asarray(cv2.convertScaleAbs(work), dtype=np.uint8)
-
-
-def _vignette(size: int, strength: float) -> NDArray[np.float32]:
-    gain: NDArray[np.float32] = (1.0 - strength * _radius2(size)).astype(np.float32)
-    return gain
 
 
 @functools.lru_cache(maxsize=4)

@@ -77,3 +77,36 @@ def test_jpeg_dimensions_read_from_the_header() -> None:
     assert jpeg_dimensions(jpeg) == (324, 244)
     assert decode_gray(jpeg).shape == (244, 324)
     assert jpeg_dimensions(encode_jpeg(FRAME[:200, :200], 90)) == (200, 200)
+
+
+@settings(max_examples=200, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_params_json_is_what_json_dumps_writes(seed: int) -> None:
+    params = draw_params(AugmentConfig(), 324, 244, rng=np.random.default_rng(seed))
+    values = {name: getattr(params, name) for name in AugmentParams.__slots__}
+    assert params.to_json() == json.dumps(values, sort_keys=True, separators=(",", ":"))
+    odd = AugmentParams(1, 2, 200, True, 1e-05, 0.0, 12345678.0)  # repr's exponent forms
+    odd_values = {name: getattr(odd, name) for name in AugmentParams.__slots__}
+    assert odd.to_json() == json.dumps(odd_values, sort_keys=True, separators=(",", ":"))
+
+
+def _reference_augment(image: np.ndarray, params: AugmentParams) -> np.ndarray:
+    """The operations as the docstring states them, in float64 then rounded."""
+    s = params.crop_size_px
+    out = image[params.crop_y : params.crop_y + s, params.crop_x : params.crop_x + s]
+    if params.flip:
+        out = out[:, ::-1]
+    work = out.astype(np.float64) * params.brightness
+    c = (s - 1) / 2.0
+    y, x = np.mgrid[0:s, 0:s]
+    work *= 1.0 - params.vignetting * ((x - c) ** 2 + (y - c) ** 2) / (2 * c * c)
+    return np.clip(np.rint(work), 0, 255).astype(np.uint8)
+
+
+@settings(max_examples=100, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_augment_without_blur_is_the_stated_arithmetic_within_one_level(seed: int) -> None:
+    config = AugmentConfig(blur_probability=0.0)
+    params = draw_params(config, 324, 244, rng=np.random.default_rng(seed))
+    got = augment_image(FRAME, params).astype(np.int16)
+    assert np.abs(got - _reference_augment(FRAME, params)).max() <= 1  # float32 vs float64
