@@ -16,7 +16,9 @@ Bound (same run, one core): ``cv2.imdecode`` of every original JPEG + ``cv2.imen
 200x200 crop, timed on the 9 unique recordings and scaled by each one's replica count (the
 replicas are the same bytes). It is timed right before and right after the build and the two
 are averaged (both printed), so a machine whose load changes during the run moves the bound
-with the build. A last row gives CPU time per input frame (a 1-worker build of 36 replicas in
+with the build. The CPU time of the 2-worker build itself (every process: ``RUSAGE_CHILDREN``
+around the CLI run) per input frame is set against the bound's CPU time (``process_time``). A
+last row gives CPU time per input frame (a 1-worker build of 36 replicas in
 this process against the bound, both by ``time.process_time``): what the build costs, which a
 shared machine's load moves much less than the wall-time ratio. Build throughput = input
 frames / build wall time, compared with that bound on 1 core and on 2 (the build runs 2
@@ -32,6 +34,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -122,6 +125,11 @@ def bound_seconds(
     return total_s, total_frames
 
 
+def children_cpu_s() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 def cpu_per_frame(seeds: list[Path]) -> tuple[float, float, int]:
     """(build, bound) CPU seconds per input frame on CPU_SAMPLE replicas: the build with 1
     worker in this process, timed by ``time.process_time``, which a busy machine inflates far
@@ -148,7 +156,7 @@ def main() -> None:
     before_s, _ = bound_seconds(seeds, counts)
     with tempfile.TemporaryDirectory(dir=CACHE, prefix="build-") as tmp:
         out = Path(tmp) / "dataset"
-        start = time.perf_counter()
+        start, start_cpu = time.perf_counter(), children_cpu_s()
         proc = subprocess.run(
             [DRONET, "build", str(sessions), "--out", str(out), "--workers", "2"],
             capture_output=True,
@@ -157,6 +165,7 @@ def main() -> None:
             env={**os.environ, "COLUMNS": "110"},
         )
         build_s = time.perf_counter() - start
+        build_cpu_s = children_cpu_s() - start_cpu  # the CLI, its 2 workers: every process
         if proc.returncode != 0:
             raise SystemExit(f"build failed: {proc.stderr[-2000:]}")
         manifest = json.loads((out / "manifest.json").read_text())
@@ -187,6 +196,15 @@ def main() -> None:
         f"| | | same bound, 2 cores (ideal): {2 * bound_fps:,.0f} frames/s "
         f"| {build_fps / (2 * bound_fps):.2f}x | |"
     )
+    bound_cpu_all, _ = bound_seconds(seeds, counts, time.process_time)
+    per_frame = build_cpu_s / frames_in
+    print(
+        f"| CPU per input frame, this `build --workers 2` (all its processes, user + sys) | "
+        f"{per_frame * 1e3:.3f} ms | codec bound (`process_time`): "
+        f"{bound_cpu_all / bound_frames * 1e3:.3f} ms | "
+        f"{bound_cpu_all / bound_frames / per_frame:.2f}x (2 free cores: at most "
+        f"{2 * bound_cpu_all / bound_frames / per_frame:.2f}x) | |"
+    )
     if args.quick:
         return
     build_cpu, bound_cpu, cpu_frames = cpu_per_frame(seeds)
@@ -212,6 +230,7 @@ def main() -> None:
             "ratio_1core": build_fps / bound_fps,
             "ratio_2core": build_fps / (2 * bound_fps),
             "cpu_ms_per_frame_build_1worker": build_cpu * 1e3,
+            "cpu_ms_per_frame_build_2workers": per_frame * 1e3,
             "cpu_ms_per_frame_bound": bound_cpu * 1e3,
         },
     )
