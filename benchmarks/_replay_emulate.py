@@ -5,20 +5,23 @@
 The real emulator (firmware_stubs: the same event loop, CRTP/UDP STM32, log blocks, GAP8/NINA
 TCP stream, GPIO ticks, truth files) except that the camera renders only its first
 ``POOL_FRAMES`` frames; later frames reuse those pictures and their JPEG encodings in turn
-(frame ``seq`` shows picture ``seq % POOL_FRAMES``). Everything else per frame is computed as
-usual: exposure schedule, chunking, trailer tick, truth row with the JPEG's CRC-32. Rendering
-plus encoding costs ~5 ms per frame, so unmodified `emulate` saturates near 10x on one idle
+(frame ``seq`` shows picture ``seq % POOL_FRAMES``), rendered before the servers listen.
+Everything else per frame is computed as usual: exposure schedule, chunking, trailer tick,
+truth row with the JPEG's CRC-32. Rendering plus encoding costs ~5 ms per frame, so
+unmodified `emulate` saturates near 10x on one idle
 core (benchmarks/bench_emulator.py): this lets the benchmark drive the *recorder* past that.
 """
 
 from __future__ import annotations
 
 import sys
+import time
 from typing import Any
 
 import firmware_stubs.gap8
 from firmware_stubs.camera import Camera, Capture
 from firmware_stubs.cli import app
+from firmware_stubs.emulator import Emulator, EmulatorConfig
 from firmware_stubs.jpeg import encode_gap8
 
 POOL_FRAMES = 40
@@ -43,6 +46,23 @@ def _encode(image: Any) -> Any:
     return _encoded[key]
 
 
+_original_init = Emulator.__init__
+
+
+def _init(self: Emulator, config: EmulatorConfig) -> None:
+    """Render and encode the pool before the servers listen (at 20x, rendering 40 frames on a
+    busy box took longer than their schedule: the emulator fell seconds behind and sent a
+    fraction of the frames), then start simulated time afresh."""
+    _original_init(self, config)
+    period_ns = round(1e9 / config.fps)
+    camera = self.drone.camera
+    for seq in range(POOL_FRAMES):
+        t_ns = (seq + 1) * period_ns
+        _encode(_capture(camera, self.drone.pose_at(t_ns), t_ns, seq).image)
+    self._mono0 = time.monotonic_ns()  # simulated time starts now
+
+
+Emulator.__init__ = _init  # type: ignore[method-assign]
 Camera.capture = _capture  # type: ignore[method-assign]
 firmware_stubs.gap8.encode_gap8 = _encode  # type: ignore[attr-defined, assignment, unused-ignore]
 

@@ -68,7 +68,8 @@ def fly(tmp: Path, scale: float, sim_s: float, name: str, *, replay: bool) -> di
         "frames_per_s": result.frames_sent / elapsed,
         "samples_per_s": result.samples_sent / elapsed,
         "recorder_cpu_pct": 100 * cpu_rec / elapsed,
-        "recorder_cpu_s_per_sim_s": cpu_rec / (elapsed * scale),
+        # per simulated second actually flown (an emulator behind its schedule flies fewer)
+        "recorder_cpu_s_per_sim_s": cpu_rec / (result.sim_span_s or elapsed * scale),
         "emulator_cpu_pct": 100 * cpu_emu / elapsed,
     }
 
