@@ -535,9 +535,48 @@ def _merge_blocks(blocks: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     base_topic = topics.log_block_topic("range")
     if base_topic not in blocks:
         base_topic = sorted(blocks)[0]
-    table = blocks[base_topic].sort_values("host_receive_ns", kind="stable")
-    for topic in sorted(set(blocks) - {base_topic}):
-        other = blocks[topic].sort_values("host_receive_ns", kind="stable")
-        other = other.drop(columns=["tick", "epoch"])
-        table = pd.merge_asof(table, other, on="host_receive_ns", direction="nearest")
+    table = blocks[base_topic].sort_values(_KEY, kind="stable").reset_index(drop=True)
+    others = [
+        blocks[topic].sort_values(_KEY, kind="stable").drop(columns=["tick", "epoch"])
+        for topic in sorted(set(blocks) - {base_topic})
+    ]
+    merged = _merge_nearest(table, others)
+    if merged is not None:
+        return merged
+    for other in others:
+        table = pd.merge_asof(table, other, on=_KEY, direction="nearest")
     return table.reset_index(drop=True)
+
+
+_KEY = "host_receive_ns"
+
+
+def _merge_nearest(table: pd.DataFrame, others: list[pd.DataFrame]) -> pd.DataFrame | None:
+    """``pd.merge_asof(table, other, on=host_receive_ns, direction="nearest")`` for each of
+    ``others`` in turn (all sorted on the key), in one table construction: each row takes the
+    other table's nearest row, the earlier one on a tie (the last of equal keys before, the first
+    of equal keys after: merge_asof's choice, checked on random tables with ties). None (the
+    caller merges with pandas) when a name repeats (merge_asof adds suffixes), a table is empty
+    or a key is not an integer."""
+    keys = table[_KEY].to_numpy()
+    columns: dict[str, Any] = {c: table[c].to_numpy() for c in table.columns}
+    for other in others:
+        added = [c for c in other.columns if c != _KEY]
+        other_keys = other[_KEY].to_numpy()
+        if (
+            other.empty
+            or set(added) & set(columns)
+            or "i" != keys.dtype.kind != other_keys.dtype.kind
+        ):
+            return None
+        last = len(other_keys) - 1
+        before = np.searchsorted(other_keys, keys, side="right") - 1  # last key <= the row's
+        after = np.searchsorted(other_keys, keys, side="left")  # first key >= the row's
+        has_before, has_after = before >= 0, after <= last
+        gap_before = keys - other_keys[np.maximum(before, 0)]
+        gap_after = other_keys[np.minimum(after, last)] - keys
+        take_after = ~has_before | (has_after & (gap_after < gap_before))
+        rows = np.where(take_after, after, before)
+        for column in added:
+            columns[column] = other[column].to_numpy()[rows]
+    return pd.DataFrame(columns)

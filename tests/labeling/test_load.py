@@ -8,6 +8,8 @@ import cv2
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -234,3 +236,38 @@ def test_state_table_arrow_path_equals_the_message_by_message_decode(case: str) 
         assert got["controller.yawRate"].isna().sum() == 1
     if case == "float-in-int-column":
         assert got["range.front"].dtype == np.float64
+
+
+@settings(max_examples=300, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_nearest_merge_of_blocks_is_pandas_merge_asof(seed: int) -> None:
+    # small key ranges: many ties and repeated receive times, the cases where "nearest" must
+    # pick what merge_asof picks
+    from labeling.load import _merge_blocks
+
+    rng = np.random.default_rng(seed)
+    span = int(rng.integers(1, 60))
+
+    def block(n: int, prefix: str) -> pd.DataFrame:
+        return pd.DataFrame(
+            {
+                "tick": np.arange(n),
+                "epoch": 0,
+                "host_receive_ns": rng.integers(0, span, n),
+                f"{prefix}.x": rng.random(n),
+                f"{prefix}.i": rng.integers(0, 9, n),
+            }
+        )
+
+    n_range, n_state, n_attitude = (int(v) for v in rng.integers(1, 40, 3))
+    blocks = {
+        topics.log_block_topic("range"): block(n_range, "range"),
+        topics.log_block_topic("state"): block(n_state, "stateEstimate"),
+        topics.log_block_topic("attitude"): block(n_attitude, "stabilizer"),
+    }
+    table = blocks[topics.log_block_topic("range")].sort_values("host_receive_ns", kind="stable")
+    for topic in sorted(set(blocks) - {topics.log_block_topic("range")}):
+        other = blocks[topic].sort_values("host_receive_ns", kind="stable")
+        other = other.drop(columns=["tick", "epoch"])
+        table = pd.merge_asof(table, other, on="host_receive_ns", direction="nearest")
+    pd.testing.assert_frame_equal(_merge_blocks(blocks), table.reset_index(drop=True))
