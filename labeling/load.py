@@ -438,7 +438,7 @@ def _states(raw: Mapping[str, list[bytes]], block_topics: list[str], path: Path)
     """:func:`load_state_log`'s table from the blocks' raw messages: parsed by Arrow's JSON
     reader straight into columns when every block is regular (the recorder's output), else
     (or when Arrow refuses a message) decoded message by message, to the same table."""
-    tables: dict[str, pd.DataFrame] = {}
+    tables: dict[str, dict[str, NDArray[Any]]] = {}
     for topic in block_topics:
         if raw.get(topic):
             table = _block_table_arrow(raw[topic])
@@ -446,7 +446,12 @@ def _states(raw: Mapping[str, list[bytes]], block_topics: list[str], path: Path)
                 break
             tables[topic] = table
     else:
-        return _merge_blocks(tables)
+        if not tables:
+            return _merge_blocks({})
+        merged = _merge_nearest(_base_and_others(tables))
+        if merged is not None:
+            return merged
+        return _merge_blocks({t: pd.DataFrame(columns) for t, columns in tables.items()})
     docs = _decode_topics({t: raw[t] for t in block_topics if t in raw}, path)
     try:
         return _state_table(docs, block_topics)
@@ -477,8 +482,8 @@ def _arrow_type(value: Any) -> pa.DataType | None:
     return None
 
 
-def _block_table_arrow(datas: list[bytes]) -> pd.DataFrame | None:
-    """One block's messages as :func:`_block_columns`' table, parsed by Arrow against the
+def _block_table_arrow(datas: list[bytes]) -> dict[str, NDArray[Any]] | None:
+    """One block's messages as :func:`_block_columns`' columns, parsed by Arrow against the
     schema of the first message (int -> int64, float -> float64, bool): None when a message
     does not fit it (another type, a missing or extra field, NaN, a newline in a message), and
     the caller decodes message by message instead, so the table is the same either way."""
@@ -519,8 +524,7 @@ def _block_table_arrow(datas: list[bytes]) -> pd.DataFrame | None:
         return None
     if table.num_rows != len(datas) or any(c.null_count for c in table.columns):
         return None
-    frame: pd.DataFrame = table.select([*_ROW_KEYS, *names]).to_pandas()
-    return frame
+    return {name: table.column(name).to_numpy() for name in (*_ROW_KEYS, *names)}
 
 
 def _state_table(docs: Mapping[str, list[dict[str, Any]]], block_topics: list[str]) -> pd.DataFrame:
@@ -532,43 +536,54 @@ def _merge_blocks(blocks: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     """The base block's rows (``range``) with each other block's nearest sample merged in."""
     if not blocks:
         return pd.DataFrame(columns=list(_ROW_KEYS))
-    base_topic = topics.log_block_topic("range")
-    if base_topic not in blocks:
-        base_topic = sorted(blocks)[0]
-    table = blocks[base_topic].sort_values(_KEY, kind="stable").reset_index(drop=True)
-    others = [
-        blocks[topic].sort_values(_KEY, kind="stable").drop(columns=["tick", "epoch"])
-        for topic in sorted(set(blocks) - {base_topic})
-    ]
-    merged = _merge_nearest(table, others)
+    columns = {t: {c: table[c].to_numpy() for c in table.columns} for t, table in blocks.items()}
+    merged = _merge_nearest(_base_and_others(columns))
     if merged is not None:
         return merged
-    for other in others:
+    base_topic = _base_topic(blocks)
+    table = blocks[base_topic].sort_values(_KEY, kind="stable")
+    for topic in sorted(set(blocks) - {base_topic}):
+        other = blocks[topic].sort_values(_KEY, kind="stable")
+        other = other.drop(columns=["tick", "epoch"])
         table = pd.merge_asof(table, other, on=_KEY, direction="nearest")
     return table.reset_index(drop=True)
 
 
 _KEY = "host_receive_ns"
+_Columns = dict[str, NDArray[Any]]
 
 
-def _merge_nearest(table: pd.DataFrame, others: list[pd.DataFrame]) -> pd.DataFrame | None:
-    """``pd.merge_asof(table, other, on=host_receive_ns, direction="nearest")`` for each of
-    ``others`` in turn (all sorted on the key), in one table construction: each row takes the
-    other table's nearest row, the earlier one on a tie (the last of equal keys before, the first
-    of equal keys after: merge_asof's choice, checked on random tables with ties). None (the
-    caller merges with pandas) when a name repeats (merge_asof adds suffixes), a table is empty
-    or a key is not an integer."""
-    keys = table[_KEY].to_numpy()
-    columns: dict[str, Any] = {c: table[c].to_numpy() for c in table.columns}
+def _base_topic(blocks: Mapping[str, object]) -> str:
+    base_topic = topics.log_block_topic("range")
+    return base_topic if base_topic in blocks else sorted(blocks)[0]
+
+
+def _base_and_others(blocks: Mapping[str, _Columns]) -> list[_Columns]:
+    """The base block first, then the others by topic: the order of the merged columns."""
+    base_topic = _base_topic(blocks)
+    return [blocks[base_topic], *(blocks[t] for t in sorted(set(blocks) - {base_topic}))]
+
+
+def _merge_nearest(blocks: list[_Columns]) -> pd.DataFrame | None:
+    """What :func:`_merge_blocks` does with pandas (each table sorted on the receive time, then
+    ``pd.merge_asof(base, other, on=host_receive_ns, direction="nearest")`` per other block,
+    without their tick and epoch), on numpy columns and built into one table: each base row
+    takes the other block's nearest row, the earlier one on a tie (the last of equal keys
+    before, the first of equal keys after: merge_asof's choice, property-tested against it).
+    None (the caller merges with pandas) when a name repeats (merge_asof adds suffixes), a block
+    is empty or a key is not an integer."""
+    base, others = blocks[0], blocks[1:]
+    if any(_KEY not in b or b[_KEY].dtype.kind != "i" or not len(b[_KEY]) for b in blocks):
+        return None
+    order = np.argsort(base[_KEY], kind="stable")
+    keys = base[_KEY][order]
+    columns: dict[str, NDArray[Any]] = {c: values[order] for c, values in base.items()}
     for other in others:
-        added = [c for c in other.columns if c != _KEY]
-        other_keys = other[_KEY].to_numpy()
-        if (
-            other.empty
-            or set(added) & set(columns)
-            or "i" != keys.dtype.kind != other_keys.dtype.kind
-        ):
+        added = [c for c in other if c not in (_KEY, "tick", "epoch")]
+        if set(added) & set(columns):
             return None
+        other_order = np.argsort(other[_KEY], kind="stable")
+        other_keys = other[_KEY][other_order]
         last = len(other_keys) - 1
         before = np.searchsorted(other_keys, keys, side="right") - 1  # last key <= the row's
         after = np.searchsorted(other_keys, keys, side="left")  # first key >= the row's
@@ -576,7 +591,7 @@ def _merge_nearest(table: pd.DataFrame, others: list[pd.DataFrame]) -> pd.DataFr
         gap_before = keys - other_keys[np.maximum(before, 0)]
         gap_after = other_keys[np.minimum(after, last)] - keys
         take_after = ~has_before | (has_after & (gap_after < gap_before))
-        rows = np.where(take_after, after, before)
+        rows = other_order[np.where(take_after, after, before)]
         for column in added:
-            columns[column] = other[column].to_numpy()[rows]
+            columns[column] = other[column][rows]
     return pd.DataFrame(columns)
