@@ -70,6 +70,7 @@ class _Client:
     frame_has_header: bool = False
     hung: bool = False  # tcp_hang_connects: accepted, then served nothing
     silenced_seq: int | None = None  # tcp_silent_s: a frame NINA did not send
+    since_ns: int = 0  # simulated time of the accept: NINA discarded what was written before
 
 
 @dataclass(slots=True)
@@ -401,7 +402,7 @@ class Emulator:
             return
         sock.setblocking(False)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self._client = _Client(sock)
+        self._client = _Client(sock, since_ns=self.now_t_ns())
         if self._hang_left > 0:  # a leaked NINA connection slot: accepted, then nothing
             self._hang_left -= 1
             self._client.hung = True
@@ -476,6 +477,10 @@ class Emulator:
         if client is None:
             return  # NINA discards data while nobody is connected; the GAP8 keeps going
         if client.hung:
+            return
+        if write.t_ns < client.since_ns:
+            # due before this client connected (an emulator behind its schedule on a busy box
+            # catching up): NINA had nobody to send it to, so it never reaches this client
             return
         if write.first:
             if self._silent:  # NINA hangs between frames: the connection stays, no byte
