@@ -19,7 +19,14 @@ from array import array
 from dataclasses import dataclass
 from enum import StrEnum
 
-from collector import _jpegscan
+try:
+    from collector import _jpegscan
+except ImportError as err:  # a source tree whose extension was never compiled
+    raise ImportError(
+        "collector._jpegscan (the C Huffman walk, collector/_jpegscan.c) is not built: run "
+        "`make check` or `.venv/bin/pip install -e '.[test]'` to compile it (needs gcc and "
+        "the Python headers: scripts/install-system-deps.sh)"
+    ) from err
 
 _LOOKUP_BITS = 16
 
