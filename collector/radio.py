@@ -201,8 +201,10 @@ class RadioClient:
         """
         _init_drivers()
         cancel = cancel or self._stop
-        deadline = time.monotonic() + self._connect_timeout_s
+        started_s = time.monotonic()
+        deadline = started_s + self._connect_timeout_s
         error = ""
+        attempts = 0
         while True:
             if cancel.is_set():
                 raise RecordingError(f"interrupted while connecting to radio {self.uri!r}")
@@ -214,13 +216,18 @@ class RadioClient:
                     f"`dronet-collect emulate`, or check --radio"
                 )
             link = _Link(self.uri)
+            attempts += 1
             if link.open(left, cancel):
                 break
             error = link.error
             link.close()
             cancel.wait(min(BACKOFF_START_S, max(0.0, deadline - time.monotonic())))
+        took = (
+            f" (connected in {time.monotonic() - started_s:.2f} s, {attempts} attempt(s), "
+            f"{link.packets} packets)"
+        )
         try:
-            self._start_logging(link)
+            self._start_logging(link, took)
         except RecordingError:
             link.close()
             raise
@@ -236,7 +243,7 @@ class RadioClient:
             link.close()
 
     # ------------------------------------------------------------------------------ internals
-    def _start_logging(self, link: _Link) -> None:
+    def _start_logging(self, link: _Link, took: str = "") -> None:
         configs = []
         for spec in self.blocks:
             config = LogConfig(name=spec.name, period_in_ms=spec.period_ms)
@@ -259,7 +266,7 @@ class RadioClient:
             config.start()
         self.connects += 1
         names = ", ".join(f"{s.name}@{1000 // s.period_ms} Hz" for s in self.blocks)
-        self._on_event("info", f"connect: radio {self.uri} logging {names}")
+        self._on_event("info", f"connect: radio {self.uri} logging {names}{took}")
 
     def _raw_log_packet(self, packet: CRTPPacket) -> None:
         """Every LOGGING packet, before or after cflib's own decoder (cflib's thread)."""

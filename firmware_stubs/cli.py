@@ -49,6 +49,14 @@ def emulate(
     fault: Annotated[
         list[str] | None, typer.Option(help="NAME=VALUE, repeatable; see --list-faults.")
     ] = None,
+    start_on_connect: Annotated[
+        bool,
+        typer.Option(
+            help="Hold simulated time at 0 until the first client (radio or camera) connects: "
+            "timed faults and --duration then count from the recorder's connect. Default: from "
+            "the process start, like a drone's clock from power-on."
+        ),
+    ] = False,
     list_scenarios: Annotated[
         bool, typer.Option("--list-scenarios", help="Print the scenarios and exit.")
     ] = False,
@@ -85,6 +93,7 @@ def emulate(
         duration_s=duration,
         truth_dir=truth,
         faults=parse_faults(fault or []),
+        start_on_connect=start_on_connect,
     )
     emulator = Emulator(config)
 

@@ -59,6 +59,11 @@ class EmulatorConfig:
     duration_s: float | None = None  # simulated seconds since process start
     truth_dir: Path | None = None
     faults: Faults = field(default_factory=Faults)
+    # Simulated time stands still at 0 until the first client (a UDP datagram or a TCP
+    # connection) arrives, then runs: timed faults (``*_s``) and ``duration_s`` count from the
+    # recorder's connect, not from a process start a loaded box may have delayed by seconds.
+    # Off by default: a real drone's clock runs from power-on whoever listens.
+    start_on_connect: bool = False
 
 
 @dataclass(slots=True)
@@ -86,6 +91,7 @@ class Emulator:
 
     def __init__(self, config: EmulatorConfig) -> None:
         self._mono0 = time.monotonic_ns()  # simulated time starts with the process
+        self._running = not config.start_on_connect  # ...or with the first client
         if config.time_scale <= 0:
             raise EmulatorError(f"--time-scale must be > 0, got {config.time_scale!r}")
         if config.fps <= 0 or config.fps > 60:
@@ -187,8 +193,16 @@ class Emulator:
     # ------------------------------------------------------------------ time
     def now_t_ns(self) -> int:
         """Simulated ns since the reset pulse (negative during the boot before it)."""
+        if not self._running:
+            return -self._boot_ns
         elapsed = time.monotonic_ns() - self._mono0
         return int(elapsed * self.config.time_scale) - self._boot_ns
+
+    def _client_arrived(self) -> None:
+        """``start_on_connect``: the first client starts the simulated clock."""
+        if not self._running:
+            self._mono0 = time.monotonic_ns()
+            self._running = True
 
     def _wall_s_until(self, t_ns: int) -> float:
         return (t_ns - self.now_t_ns()) / self.config.time_scale * 1e-9
@@ -337,6 +351,7 @@ class Emulator:
                 return
             except OSError:  # e.g. ICMP port unreachable from a client that went away
                 continue
+            self._client_arrived()
             for reply in self.stm32.handle(data, addr, self.now_t_ns(), time.monotonic_ns()):
                 self._sendto(reply, addr)
 
@@ -400,6 +415,7 @@ class Emulator:
             sock, _ = self._listener.accept()
         except (BlockingIOError, InterruptedError):
             return
+        self._client_arrived()
         sock.setblocking(False)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         self._client = _Client(sock, since_ns=self.now_t_ns())

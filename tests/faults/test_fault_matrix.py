@@ -12,7 +12,8 @@ emulator's truth:
   POSE_TOLERANCE_M of the true pose at its true exposure (a match across a gap or an epoch
   would be off by hundreds of ms of flight);
 * the collision labels of the dataset follow the rule on the TRUE ToF readings at the frame's
-  true exposure (``labels_wrong`` must be 0; see :func:`_sensor_label_errors`);
+  true exposure (``labels_wrong`` must be 0; see
+  :func:`tests.faults.sensor_labels.judge_on_logged_tof`);
   ``labels_agree`` compares with the geometric range at exposure (information only: the ToF
   holds each reading 50 ms and is noisy, so near the threshold or at an edge of the view it
   may differ).
@@ -58,7 +59,10 @@ from tests.faults.sensor_labels import judge_on_logged_tof
 # Time-scale 1: rendering a frame costs ~12 ms (~25 ms at load 7), so an emulator at scale 2
 # takes half a core and, four at a time on a loaded 2-core box, falls behind the wall clock.
 TIME_SCALE = 1
-AT = 14  # simulated second of the timed faults: the recorder is up by then (~3-8 s)
+# simulated second of the timed faults. The emulators run with --start-on-connect: simulated
+# time starts when the recorder connects, so a start-up slowed by a loaded box (up to 20 s
+# seen with four flights at once: Python imports starved of CPU) cannot put them before it.
+AT = 14
 FLIGHT_S = AT + 8  # simulated seconds flown at least (and >= RECORD_S of recording)
 RECORD_S = 8  # wall seconds recorded at least
 PARALLEL = 4
@@ -204,8 +208,16 @@ def _fly_once(root: Path, index: int, name: str) -> tuple[Flight, float, str]:
     try:
         launched_s = time.monotonic()  # <= the emulator's process start: sim time bound
         emulator = start_emulator(
-            tmp, "--time-scale", str(TIME_SCALE), "--seed", str(20 + index), *switches
+            tmp,
+            "--time-scale",
+            str(TIME_SCALE),
+            "--seed",
+            str(20 + index),
+            "--start-on-connect",
+            *switches,
         )
+        ready_s = time.monotonic()
+        spawned_ns = time.time_ns()
         recorder = start_recorder(
             emulator,
             root / "sessions",
@@ -221,8 +233,8 @@ def _fly_once(root: Path, index: int, name: str) -> tuple[Flight, float, str]:
             STARTING.release()
             starting = False
             up_s = time.monotonic()
-            up_sim_s = (up_s - launched_s) * TIME_SCALE  # at most this simulated second
-            end_s = max(launched_s + FLIGHT_S / TIME_SCALE, up_s + RECORD_S)
+            # simulated time began at the recorder's first datagram, before up_s
+            end_s = up_s + max(FLIGHT_S / TIME_SCALE, RECORD_S)
             time.sleep(max(0.0, end_s - time.monotonic()))
             _out, err = land(emulator, recorder)
     finally:
@@ -230,8 +242,41 @@ def _fly_once(root: Path, index: int, name: str) -> tuple[Flight, float, str]:
             STARTING.release()
     assert recorder.returncode == 0, (name, err)
     path = root / "sessions" / f"{acquisition}.mcap"
+    print(f"\n{name}: {_startup(path, ready_s - launched_s, spawned_ns, up_s - launched_s)}")
+    up_sim_s = _first_sent_s(emulator.truth)
     behind = [ln for ln in emulator.log_tail().splitlines() if "fell up to" in ln]
     return Flight(name, acquisition, path, emulator.truth), up_sim_s, "".join(behind[-1:])
+
+
+def _first_sent_s(truth: Path) -> float:
+    """The simulated second by which the recorder had both links: its first frame and its
+    first log sample (the truth holds only what reached a connected client)."""
+    frames = pd.read_parquet(truth / "frames.parquet", columns=["latch_ns"])
+    samples = pd.read_parquet(truth / "samples.parquet", columns=["true_ns"])
+    if frames.empty or samples.empty:
+        return float("inf")
+    return max(float(frames["latch_ns"].min()), float(samples["true_ns"].min())) / 1e9
+
+
+def _startup(path: Path, emulator_s: float, spawned_ns: int, up_s: float) -> str:
+    """Where a flight's start-up went: the emulator's own start, the recorder's start until its
+    cflib link was up (the ``connect: radio`` line says how long the connect itself took), the
+    camera."""
+    with path.open("rb") as stream:
+        logs = [
+            (m.log_time, Log.FromString(m.data).message)
+            for _, _, m in make_reader(stream).iter_messages(topics=[topics.COLLECTOR_LOG])
+        ]
+    radio = next(((t, m) for t, m in logs if m.startswith("connect: radio")), None)
+    camera = next((t for t, m in logs if m.startswith("connect: camera")), None)
+    if radio is None or camera is None:
+        return f"recorder up at {up_s:.1f} s (no connect lines)"
+    took = radio[1].rpartition("(connected in ")[2].rstrip(")")
+    return (
+        f"emulator ready {emulator_s:.1f} s; recorder radio connected "
+        f"{(radio[0] - spawned_ns) / 1e9:.1f} s after its start ({took}), camera "
+        f"{(camera - spawned_ns) / 1e9:.1f} s; up at {up_s:.1f} s wall"
+    )
 
 
 def _inspect(path: Path) -> dict[str, int]:

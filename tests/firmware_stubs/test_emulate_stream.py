@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 import zlib
 from collections.abc import Callable
 
@@ -75,3 +76,19 @@ def test_duration_writes_the_truth_and_exits_0(
         "x_m", "y_m", "z_m", "yaw_rad",
     ]  # fmt: skip
     assert (truth["latch_ns"] > truth["exposure_ns"]).all()
+
+
+def test_start_on_connect_holds_simulated_time_until_the_first_client(
+    emulator_factory: Callable[..., RunningEmulator],
+) -> None:
+    """``--start-on-connect``: 1.5 s of wall time at 4x before anyone connects is not 6 s of
+    flight gone (timed faults would have fired); --duration counts from the connect."""
+    emu = emulator_factory("--time-scale", "4", "--duration", "4", "--start-on-connect")
+    time.sleep(1.5)
+    assert emu.proc.poll() is None  # 4 s simulated (1 s wall) would be over without the option
+    frames = receive_frames(emu.camera_port, "A", seconds=2.0)
+    assert emu.proc.wait(timeout=20) == 0
+    truth = pd.read_parquet(emu.truth / "frames.parquet")
+    assert len(frames) >= 20 and {f.tick for f in frames} <= set(truth["tick"])
+    assert truth["exposure_ns"].min() < 1e9  # the first frame sent: near simulated 0, not 6 s
+    assert truth["exposure_ns"].max() < 4.1e9
