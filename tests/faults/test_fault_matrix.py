@@ -62,7 +62,9 @@ TIME_SCALE = 1
 # simulated second of the timed faults. The emulators run with --start-on-connect: simulated
 # time starts when the recorder connects, so a start-up slowed by a loaded box (up to 20 s
 # seen with four flights at once: Python imports starved of CPU) cannot put them before it.
-AT = 14
+# (Before, it ran from the emulator's start: faults at 14 s, recorders up at 3-8 s, 6-11 s
+# into the recording; now 10 s into it, and a flight is up time + 18 s.)
+AT = 10
 FLIGHT_S = AT + 8  # simulated seconds flown at least (and >= RECORD_S of recording)
 RECORD_S = 8  # wall seconds recorded at least
 PARALLEL = 4
@@ -396,6 +398,7 @@ def _selected() -> list[tuple[int, str]]:
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(900)  # ~5 min at load 6-9 (27 flights, start-ups serialised); default 300
 def test_fault_matrix(tmp_path: Path) -> None:
     with ThreadPoolExecutor(PARALLEL) as pool:
         flights = list(pool.map(lambda item: _fly(tmp_path, *item), _selected(), timeout=900))
