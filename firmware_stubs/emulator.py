@@ -75,7 +75,6 @@ class _Client:
     frame_has_header: bool = False
     hung: bool = False  # tcp_hang_connects: accepted, then served nothing
     silenced_seq: int | None = None  # tcp_silent_s: a frame NINA did not send
-    since_ns: int = 0  # simulated time of the accept: NINA discarded what was written before
 
 
 @dataclass(slots=True)
@@ -147,6 +146,7 @@ class Emulator:
         self._listener = self._bind_tcp(config.camera_port)
         self._camera_port = self._listener.getsockname()[1]
         self._client: _Client | None = None
+        self._dropped_at_ns = -(1 << 62)  # simulated time the last TCP client went
         self._selector.register(self._udp, selectors.EVENT_READ, "udp")
         self._selector.register(self._listener, selectors.EVENT_READ, "listen")
 
@@ -418,7 +418,7 @@ class Emulator:
         self._client_arrived()
         sock.setblocking(False)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self._client = _Client(sock, since_ns=self.now_t_ns())
+        self._client = _Client(sock)
         if self._hang_left > 0:  # a leaked NINA connection slot: accepted, then nothing
             self._hang_left -= 1
             self._client.hung = True
@@ -432,6 +432,7 @@ class Emulator:
         if client is None:
             return
         self._client = None
+        self._dropped_at_ns = self.now_t_ns()
         with contextlib.suppress(KeyError, ValueError):
             self._selector.unregister(client.sock)
         client.sock.close()
@@ -494,9 +495,9 @@ class Emulator:
             return  # NINA discards data while nobody is connected; the GAP8 keeps going
         if client.hung:
             return
-        if write.t_ns < client.since_ns:
-            # due before this client connected (an emulator behind its schedule on a busy box
-            # catching up): NINA had nobody to send it to, so it never reaches this client
+        if write.t_ns < self._dropped_at_ns:
+            # due before the last client went (an emulator behind its schedule catching up):
+            # it belonged to that connection, so it never reaches this one
             return
         if write.first:
             if self._silent:  # NINA hangs between frames: the connection stays, no byte

@@ -1,9 +1,10 @@
 """An emulator behind its schedule (a busy box) catches up without sending stale frames.
 
 The emulator renders one frame per loop turn, so after a stall it works through frames whose
-time has passed. NINA discards what the GAP8 writes while nobody is connected: a client that
-connects during the catch-up must not get frames due before it connected (it would see frames
-from before a TCP close on the new connection). The stall is real: the process is SIGSTOPped.
+time has passed. Writes due before a TCP client went belonged to that connection: the next
+client must not get them (it would see frames from before a TCP close). Writes due before the
+first client connected still go to it (a lagging emulator at a high --time-scale would else send
+nothing at all). The stall is real: the process is SIGSTOPped.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ STALL_AT_S = 1.2  # simulated; the stall ends at ~3.0 s simulated, after the clo
 
 
 @pytest.mark.slow
-def test_a_client_connecting_during_a_catch_up_gets_no_frame_from_before_it(
+def test_a_client_connecting_during_a_catch_up_gets_no_frame_from_before_the_close(
     emulator_factory: Callable[..., RunningEmulator],
 ) -> None:
     emu = emulator_factory("--time-scale", str(SCALE), "--fault", f"tcp_close_s={CLOSE_S}")
