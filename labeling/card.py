@@ -137,10 +137,13 @@ def _acquisition_table(outcome: BuildOutcome, acq_split: dict[str, list[str]]) -
         ),
         "|" + "---|" * 12,
     ]
-    rows = outcome.rows
+    originals = {  # per written acquisition: its rows are that acquisition's rows of the dataset
+        w.acquisition_id: int((~w.rows["augmented"].to_numpy(dtype=bool)).sum())
+        for w in outcome.written
+    }
     for acq in outcome.acquisitions:
         c = acq.characteristics
-        kept = int(((rows["acquisition_id"] == acq.acquisition_id) & ~rows["augmented"]).sum())
+        kept = originals.get(acq.acquisition_id, 0)
         lines.append(
             f"| {acq.acquisition_id} | {','.join(acq_split.get(acq.acquisition_id, [])) or '-'} | "
             f"{kept} | {c.scenario} | {c.path} | {c.obstacles} | {c.behaviour} | {c.light} | "
@@ -291,9 +294,10 @@ def write_card_and_manifest(
             "pass --card-template FILE"
         ) from err
     rows = outcome.rows
-    acq_split: dict[str, list[str]] = {
-        str(acq): sorted(set(group["split"]), key=SPLITS.index)
-        for acq, group in rows.groupby("acquisition_id", sort=True)
+    acq_split: dict[str, list[str]] = {  # what a groupby over the rows gives, per acquisition
+        w.acquisition_id: sorted(set(w.rows["split"].tolist()), key=SPLITS.index)
+        for w in sorted(outcome.written, key=lambda w: w.acquisition_id)
+        if len(w.rows)
     }
     originals = rows.loc[~rows["augmented"]]
     test = originals.loc[originals["split"] == "test"]
