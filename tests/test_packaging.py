@@ -1,5 +1,6 @@
 """The wheel carries what the installed tool reads at run time (a non-editable install has no
-repository around it): the data card template, the JSON Schemas, the example build config."""
+repository around it): the data card template, the JSON Schemas, the example build config, and
+the compiled Huffman walk of the camera decoder."""
 
 from __future__ import annotations
 
@@ -27,6 +28,7 @@ def test_the_wheel_ships_the_data_card_template_and_the_schemas(tmp_path: Path) 
         "cache",
         "demo-output",
         "test-artifacts",
+        "*.so",  # an in-place build of the extension: the wheel must compile its own
     )
     shutil.copytree(ROOT, source, ignore=junk, symlinks=True)
     pip = [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps"]
@@ -37,5 +39,6 @@ def test_the_wheel_ships_the_data_card_template_and_the_schemas(tmp_path: Path) 
         card = archive.read("labeling/data_card.md")
     assert card == (ROOT / "data_card.md").read_bytes()  # the top-level template itself
     assert "labeling/build.example.toml" in names
+    assert [n for n in names if n.startswith("collector/_jpegscan") and n.endswith(".so")], names
     shipped = {n for n in names if n.startswith("schemas/json/")}
     assert shipped == {f"schemas/json/{p.name}" for p in (ROOT / "schemas" / "json").glob("*.json")}

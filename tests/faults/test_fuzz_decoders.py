@@ -34,7 +34,7 @@ from hypothesis import HealthCheck, example, given, settings
 from collector.camera_stream import FrameStatus, StreamDecoder
 from collector.matching import StateSample
 from collector.messages import log_block
-from collector.ticks import REORDER_TICKS, TickUnwrapper
+from collector.ticks import TickUnwrapper
 from schemas.wire import LOG_BLOCKS, LOG_TICK_MODULUS, LOG_TOC, LogType, NinaOrder
 from tests.collector.gap8_stream import random_jpeg, split_jpeg, stream_writes
 
@@ -255,8 +255,8 @@ def test_the_tick_unwrapper_keeps_the_raw_ticks_and_epochs_only_grow(raws: list[
     epoch = 0
     for raw in raws:
         out = unwrapper.unwrap(raw)
-        # a late packet from just before the first one seen may unwrap below 0 (a wrap
-        # right at the start of the recording): consistent, and never more than the window
-        assert out.tick % LOG_TICK_MODULUS == raw and out.tick >= -REORDER_TICKS
+        # a late packet from just before a wrap that preceded the first one seen moves the
+        # epoch base up (collector/ticks.py): no tick is ever negative
+        assert out.tick % LOG_TICK_MODULUS == raw and out.tick >= 0
         assert out.epoch >= epoch
         epoch = out.epoch
