@@ -16,6 +16,7 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import multiprocessing
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -461,15 +462,24 @@ def _worker_pool(workers: int, n_tasks: int) -> Iterator[ProcessPoolExecutor | N
     """Worker processes forked from this one (POSIX): they start in a millisecond with every
     module already imported, where a forkserver or spawn start imports pandas, pyarrow and cv2
     (and the CLI's ``__main__``) again, ~1 s of CPU per build. They are forked at once, before
-    the progress bar's thread starts (a fork copies only the calling thread). Elsewhere:
-    the platform's default start method."""
+    the progress bar's thread starts. A fork copies only the calling thread, and a lock another
+    thread holds at that moment (a stream's, the logging module's) stays held in the child: so
+    when other threads run (a caller's), the workers come from a forkserver preloaded with this
+    module instead, as before session 3."""
     if workers <= 1 or n_tasks <= 1:
         yield None
         return
     methods = multiprocessing.get_all_start_methods()
-    context = multiprocessing.get_context("fork" if "fork" in methods else None)
+    context: multiprocessing.context.BaseContext
+    if "fork" in methods and threading.active_count() == 1:
+        context = multiprocessing.get_context("fork")
+    elif "forkserver" in methods:
+        context = multiprocessing.get_context("forkserver")
+        context.set_forkserver_preload(["labeling.build"])
+    else:
+        context = multiprocessing.get_context()
     with ProcessPoolExecutor(max_workers=min(workers, n_tasks), mp_context=context) as pool:
-        pool.submit(_ready).result()  # a fork context starts every worker on the first submit
+        pool.submit(_ready).result()  # a fork context starts every worker on this submit
         yield pool
 
 

@@ -308,3 +308,27 @@ def test_histogram_is_a_png_of_the_plot_size(dataset: Path) -> None:
     image = cv2.imdecode(png, cv2.IMREAD_COLOR)
     assert image is not None and image.shape == (360, 640, 3)
     assert len(np.unique(image.reshape(-1, 3), axis=0)) > 3  # axes, text and three splits
+
+
+@pytest.mark.slow
+def test_workers_started_with_other_threads_running_build_the_same(
+    sessions: Path, tmp_path: Path
+) -> None:
+    # another thread alive at the start: a forkserver instead of a fork (a fork would copy the
+    # locks that thread may hold); the dataset must not depend on it
+    import threading
+
+    release = threading.Event()
+    other = threading.Thread(target=release.wait, daemon=True)
+    other.start()
+    try:
+        build_dataset(sessions, tmp_path / "threads", BuildConfig(), workers=2, show_progress=False)
+    finally:
+        release.set()
+        other.join()
+    build_dataset(sessions, tmp_path / "alone", BuildConfig(), workers=2, show_progress=False)
+    hashes = [
+        json.loads((tmp_path / name / "manifest.json").read_text())["content_sha256"]
+        for name in ("threads", "alone")
+    ]
+    assert hashes[0] == hashes[1]
