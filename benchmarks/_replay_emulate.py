@@ -7,9 +7,13 @@ TCP stream, GPIO ticks, truth files) except that the camera renders only its fir
 ``POOL_FRAMES`` frames; later frames reuse those pictures and their JPEG encodings in turn
 (frame ``seq`` shows picture ``seq % POOL_FRAMES``), rendered before the servers listen.
 Everything else per frame is computed as usual: exposure schedule, chunking, trailer tick,
-truth row with the JPEG's CRC-32. Rendering plus encoding costs ~5 ms per frame, so
-unmodified `emulate` saturates near 10x on one idle
-core (benchmarks/bench_emulator.py): this lets the benchmark drive the *recorder* past that.
+truth row with the JPEG's CRC-32. The flight (100 Hz physics steps) and the ToF's true ranges
+(20 Hz ray casts) of the first ``PRECOMPUTE_WALL_S`` wall seconds are computed before the
+servers listen too: both are deterministic (own RNG streams, cached by time), so the log values
+are the same, only computed earlier; they cost ~10 ms of CPU per simulated second, a third of
+what the emulator spends per simulated second with a recorder attached. Rendering plus
+encoding costs ~5 ms per frame, so unmodified `emulate` saturates near 10x on one idle core
+(benchmarks/bench_emulator.py): this lets the benchmark drive the *recorder* past that.
 """
 
 from __future__ import annotations
@@ -23,8 +27,10 @@ from firmware_stubs.camera import Camera, Capture
 from firmware_stubs.cli import app
 from firmware_stubs.emulator import Emulator, EmulatorConfig
 from firmware_stubs.jpeg import encode_gap8
+from firmware_stubs.tof import TOF_PERIOD_NS
 
 POOL_FRAMES = 40
+PRECOMPUTE_WALL_S = 12.0  # covers a recorder's start-up and a benchmark window
 
 _original_capture = Camera.capture
 _pool: list[Capture] = []
@@ -59,6 +65,14 @@ def _init(self: Emulator, config: EmulatorConfig) -> None:
     for seq in range(POOL_FRAMES):
         t_ns = (seq + 1) * period_ns
         _encode(_capture(camera, self.drone.pose_at(t_ns), t_ns, seq).image)
+    sim_s = PRECOMPUTE_WALL_S * config.time_scale
+    if config.duration_s is not None:
+        sim_s = min(sim_s, config.duration_s)
+    horizon_ns = int(sim_s * 1e9)
+    self.drone.flight.state_at(horizon_ns)  # steps on and keeps every state
+    true_range = self.drone.tof._truth  # the drone's ray cast at a ToF update time
+    ranges = {t: true_range(t) for t in range(0, horizon_ns + 1, TOF_PERIOD_NS)}
+    self.drone.tof._truth = lambda t: ranges[t] if t in ranges else true_range(t)
     self._mono0 = time.monotonic_ns()  # simulated time starts now
 
 

@@ -17,6 +17,7 @@ load: a loaded box stretches wall time, not the work per sample).
     .venv/bin/python benchmarks/bench_recorder_headroom.py                 # full (~3 min)
     .venv/bin/python benchmarks/bench_recorder_headroom.py --quick         # smoke: 2 short runs
     .venv/bin/python benchmarks/bench_recorder_headroom.py --scales 10     # 1x and 10x only
+    .venv/bin/python benchmarks/bench_recorder_headroom.py --wall-s 10     # 10 wall s per scale
 """
 
 from __future__ import annotations
@@ -45,11 +46,14 @@ SCENARIO = "u-turn"  # the emulator default: a corridor, a 180° turn, back
 SCALES = (2, 3, 5, 7, 10, 15, 20, 30, 40, 60, 80)
 
 
-def fly(tmp: Path, scale: float, sim_s: float, name: str, *, replay: bool) -> dict[str, Any]:
+def fly(
+    tmp: Path, scale: float, sim_s: float, name: str, *, replay: bool, wall_s: float | None = None
+) -> dict[str, Any]:
     emulate = ["--time-scale", f"{scale:g}", "--scenario", SCENARIO]
     record = ["--meta", f"emulator.time_scale={scale:g}"]
     flight = start_flight(tmp, name, emulate, record, replay=replay)
-    wall_s = sim_s / scale
+    if wall_s is None:
+        wall_s = sim_s / scale
     cpu0_rec, cpu0_emu = cpu_seconds(flight.recorder.pid), cpu_seconds(flight.emulator.pid)
     t0 = time.perf_counter()
     time.sleep(wall_s)
@@ -80,6 +84,12 @@ def main() -> None:
     parser.add_argument("--sim-s", type=float, default=30.0, help="simulated s per scale")
     parser.add_argument("--cpu-s", type=float, default=15.0, help="wall s of the 1x CPU window")
     parser.add_argument(
+        "--wall-s",
+        type=float,
+        help="hold each scale for this many wall s instead of --sim-s simulated s (at 20x, "
+        "30 simulated s are 1.5 wall s, right after the recorder's start-up)",
+    )
+    parser.add_argument(
         "--scales",
         type=int,
         nargs="+",
@@ -96,7 +106,9 @@ def main() -> None:
         runs: list[dict[str, Any]] = []
         for scale in scales:
             try:
-                runs.append(fly(tmp, float(scale), sim_s, f"x{scale}", replay=True))
+                runs.append(
+                    fly(tmp, float(scale), sim_s, f"x{scale}", replay=True, wall_s=args.wall_s)
+                )
             except RuntimeError as err:  # the links never came up, or a process failed
                 runs.append({"time_scale": float(scale), "source": "replay", "error": str(err)})
                 print(f"time-scale {scale}: {err}", file=sys.stderr)
@@ -107,8 +119,9 @@ def main() -> None:
         shutil.rmtree(tmp, ignore_errors=True)
     passed = [r for r in runs if r.get("all_kept")]
     best = max((r["time_scale"] for r in passed), default=0.0)
+    window = f"{args.wall_s:g} wall s" if args.wall_s else f"{sim_s:g} simulated s"
     print(
-        f"## Recorder headroom: {sim_s:g} simulated s per time-scale, {SCENARIO!r}; "
+        f"## Recorder headroom: {window} per time-scale, {SCENARIO!r}; "
         f"paper rates {PAPER_FPS:g} frame/s, {PAPER_SAMPLE_HZ:g} samples/s per 100 Hz block"
     )
     print()
@@ -149,7 +162,7 @@ def main() -> None:
         f"| recorder CPU at 1x ({cpu_s:g} s window) | {one_x['recorder_cpu_pct']:.1f} % of one "
         f"core | | |"
     )
-    if args.quick or args.scales:
+    if args.quick or args.scales or args.wall_s:
         return  # a smoke run or a partial one leaves the last real results alone
     write_result(
         "recorder_headroom",

@@ -297,13 +297,18 @@ class Emulator:
             self._listen_again()
         self._silent = 0 <= self._silent_from_ns <= now < self._silent_until_ns
         self.stm32.check_watchdog(time.monotonic_ns())
-        for packet in self.stm32.due_log_packets(now):
-            self._send_log(packet)
         # one frame rendered per loop turn: an emulator behind on a loaded box still answers
         # cflib (a starved UDP handshake never completes) between two renders
         for write in self.gap8.pop_due(now, max_captures=1):
             self.max_lag_ns = max(self.max_lag_ns, now - write.t_ns)
             self._deliver(write)
+        # ...and the log stream never runs ahead of the GAP8's schedule: behind, both catch up
+        # together, one frame period per turn. Sending every due packet at once let the logs
+        # take the CPU while the frames fell further behind (20x on a busy box: frames 70
+        # simulated s behind the logs, the recorder's camera link timed out, and the frames
+        # due before it went were never sent), and made a turn long enough to starve cflib.
+        for packet in self.stm32.due_log_packets(min(now, self.gap8.next_event_ns())):
+            self._send_log(packet)
 
     def _after_nina_drop(self, now: int) -> None:
         """tcp_refuse_ms: stop listening for a while; tcp_hang_connects: then hang accepts."""
