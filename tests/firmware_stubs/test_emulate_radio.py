@@ -63,7 +63,11 @@ def test_cflib_connects_and_two_100hz_blocks_match_the_truth(
             configs.append(lc)
         for lc in configs:
             lc.start()
-        time.sleep(3.2)
+        # 3 s of samples at 100 Hz and a little more; a busy machine that runs the emulator
+        # behind its schedule takes longer to produce them (loss is judged on truth below)
+        deadline = time.monotonic() + 15.0
+        while time.monotonic() < deadline and min(len(r) for r in received.values()) < 320:
+            time.sleep(0.1)
         for lc in configs:
             lc.stop()
         time.sleep(0.3)  # what a loaded machine still has in flight
