@@ -26,7 +26,7 @@ demo: $(STAMP)
 
 ## fuzz: the decoders' open-ended fuzz campaign (random seeds; the test command's is derandomized)
 fuzz: $(STAMP)
-	DRONET_FUZZ_EXAMPLES=$${DRONET_FUZZ_EXAMPLES:-20000} $(BIN)/pytest -q -p no:cacheprovider --timeout=0 tests/faults/test_fuzz_decoders.py
+	DRONET_FUZZ_EXAMPLES=$${DRONET_FUZZ_EXAMPLES:-20000} $(BIN)/pytest -q -p no:cacheprovider --timeout=0 tests/faults/test_fuzz_decoders.py tests/collector/test_jpeg_check_walk.py
 
 ## bench: run every benchmark one after the other and regenerate docs/benchmarks.md
 bench: $(STAMP)

@@ -21,3 +21,10 @@ settings.register_profile(
     "fuzz", derandomize=False, database=None, deadline=None, suppress_health_check=_QUIET
 )
 settings.load_profile("fuzz" if os.environ.get("DRONET_FUZZ_EXAMPLES") else "reproducible")
+
+
+def property_settings(examples: int) -> settings:
+    """Settings of a property test: ``examples`` in the test command, ``DRONET_FUZZ_EXAMPLES``
+    in ``make fuzz`` (the loaded profile gives the rest)."""
+    campaign = os.environ.get("DRONET_FUZZ_EXAMPLES")
+    return settings(max_examples=int(campaign) if campaign else examples)

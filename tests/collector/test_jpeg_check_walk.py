@@ -7,14 +7,13 @@ both walks: any difference in the answer is a bug of the C walk (or of the refer
 
 from __future__ import annotations
 
-import os
 import struct
 import threading
 
 import hypothesis.strategies as st
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given
 
 from collector import _jpegscan
 from collector.jpeg_check import (
@@ -29,13 +28,9 @@ from firmware_stubs.drone import Drone
 from firmware_stubs.faults import Faults
 from firmware_stubs.jpeg import encode_gap8
 from tests.collector.gap8_stream import encode_gray, split_jpeg
+from tests.conftest import property_settings
 
-_CAMPAIGN = os.environ.get("DRONET_FUZZ_EXAMPLES")
-PROPERTY = settings(
-    max_examples=int(_CAMPAIGN) if _CAMPAIGN else 300,
-    deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-)  # derandomized unless DRONET_FUZZ_EXAMPLES is set: see tests/conftest.py
+PROPERTY = property_settings(300)  # derandomized unless DRONET_FUZZ_EXAMPLES is set
 
 
 def _both(header: bytes, entropy: bytes) -> ScanResult:

@@ -48,6 +48,7 @@ from schemas import topics
 from tests.collector.conftest import (
     DRONET,
     flying,
+    inspect_json,
     land,
     start_emulator,
     start_recorder,
@@ -282,15 +283,7 @@ def _startup(path: Path, emulator_s: float, spawned_ns: int, up_s: float) -> str
 
 
 def _inspect(path: Path) -> dict[str, int]:
-    proc = subprocess.run(
-        [DRONET, "inspect", str(path), "--json"],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        check=False,
-    )
-    assert proc.returncode == 0, proc.stderr
-    anomalies: dict[str, int] = json.loads(proc.stdout).get("anomalies", {})
+    anomalies: dict[str, int] = inspect_json(path).get("anomalies", {})
     return anomalies
 
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import itertools
 import json
-import os
 import struct
 from typing import Any
 
@@ -29,7 +28,7 @@ import numpy as np
 from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.log import LogConfig
 from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
-from hypothesis import HealthCheck, example, given, settings
+from hypothesis import example, given
 
 from collector.camera_stream import FrameStatus, StreamDecoder
 from collector.matching import StateSample
@@ -37,13 +36,9 @@ from collector.messages import log_block
 from collector.ticks import TickUnwrapper
 from schemas.wire import LOG_BLOCKS, LOG_TICK_MODULUS, LOG_TOC, LogType, NinaOrder
 from tests.collector.gap8_stream import random_jpeg, split_jpeg, stream_writes
+from tests.conftest import property_settings
 
-_CAMPAIGN = os.environ.get("DRONET_FUZZ_EXAMPLES")
-FUZZ = settings(
-    max_examples=int(_CAMPAIGN) if _CAMPAIGN else 200,
-    deadline=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-)  # derandomized unless DRONET_FUZZ_EXAMPLES is set: see tests/conftest.py
+FUZZ = property_settings(200)  # derandomized unless DRONET_FUZZ_EXAMPLES is set
 STATUS_COUNTERS = ("ok", "truncated", "undecodable", "duplicate_tick")
 
 _RNG = np.random.default_rng(21)
