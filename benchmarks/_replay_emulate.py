@@ -18,6 +18,7 @@ encoding costs ~5 ms per frame, so unmodified `emulate` saturates near 10x on on
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from typing import Any
@@ -30,7 +31,8 @@ from firmware_stubs.jpeg import encode_gap8
 from firmware_stubs.tof import TOF_PERIOD_NS
 
 POOL_FRAMES = 40
-PRECOMPUTE_WALL_S = 12.0  # covers a recorder's start-up and a benchmark window
+# covers a recorder's start-up and a benchmark window (the headroom benchmark sets it)
+PRECOMPUTE_WALL_S = float(os.environ.get("BENCH_REPLAY_PRECOMPUTE_WALL_S", "12"))
 
 _original_capture = Camera.capture
 _pool: list[Capture] = []

@@ -1,28 +1,32 @@
 """Recorder headroom: the highest emulator ``--time-scale`` at which ``dronet-collect record``
-keeps 100 % of the frames and log samples of 30 s of simulated flight, as a multiple of the
-paper's rates (10 frame/s, 100 samples/s per state block; target >= 20x, i.e. 200 frame/s and
-2 000 samples/s), and the recorder's CPU share at 1x.
+keeps 100 % of the frames and log samples for 30 s (wall), as a multiple of the paper's rates
+(10 frame/s, 100 samples/s per state block; target >= 20x, i.e. 200 frame/s and 2 000
+samples/s), and the recorder's CPU share at 1x.
 
 Real processes on loopback: ``emulate --time-scale K`` (ephemeral ports, ``--truth``) and
 ``record``. The window starts when the recorder's ``.mcap.part`` appears (both links up) and
-lasts 30 simulated s (30/K wall s); then the emulator is stopped (it writes what it sent), the
-recorder gets 2 s to drain its sockets and is stopped. "Kept" = every JPEG the emulator sent is
-in ``/camera/image`` byte for byte (CRC-32) and every LOGDATA packet it sent is in a log-block
-topic (by 24-bit tick). Baseline, same run: what the emulator delivered (its own limit at high K
-on this machine, reported beside each scale). CPU share: /proc utime+stime of the recorder
-process (all threads) over a 15 s window at 1x, in % of one core; and at every scale the
-recorder's CPU seconds per simulated second (the figure that moves least with the machine's
-load: a loaded box stretches wall time, not the work per sample).
+lasts ``--wall-s`` (30) wall s, i.e. 30·K simulated s (the replay emulator computes the flight
+and ToF of that span before it listens: its own CPU would else be the limit); then the emulator
+is stopped (it writes what it sent), the recorder gets 2 s to drain its sockets and is stopped.
+"Kept" = every JPEG the emulator sent is in ``/camera/image`` byte for byte (CRC-32) and every
+LOGDATA packet it sent is in a log-block topic (by 24-bit tick). Baseline, same run: what the
+emulator delivered (its own limit at high K on this machine, reported beside each scale). CPU
+share: /proc utime+stime of the recorder process (all threads) over a 15 s window at 1x, in %
+of one core; and at every scale the recorder's CPU seconds per simulated second (the figure
+that moves least with the machine's load: a loaded box stretches wall time, not the work per
+sample).
 
-    .venv/bin/python benchmarks/bench_recorder_headroom.py                 # full (~3 min)
+    .venv/bin/python benchmarks/bench_recorder_headroom.py                 # full (~6 min)
     .venv/bin/python benchmarks/bench_recorder_headroom.py --quick         # smoke: 2 short runs
     .venv/bin/python benchmarks/bench_recorder_headroom.py --scales 10     # 1x and 10x only
     .venv/bin/python benchmarks/bench_recorder_headroom.py --wall-s 10     # 10 wall s per scale
+    .venv/bin/python benchmarks/bench_recorder_headroom.py --wall-s 0      # 30 simulated s
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import sys
 import tempfile
@@ -43,7 +47,8 @@ from _flights import (
 
 TARGET_X = 20.0
 SCENARIO = "u-turn"  # the emulator default: a corridor, a 180° turn, back
-SCALES = (2, 3, 5, 7, 10, 15, 20, 30, 40, 60, 80)
+SCALES = (5, 10, 20, 30, 40)
+WALL_S = 30.0  # the issue's "keeps 100 % ... for 30 s": each scale is held 30 wall seconds
 
 
 def fly(
@@ -86,8 +91,9 @@ def main() -> None:
     parser.add_argument(
         "--wall-s",
         type=float,
-        help="hold each scale for this many wall s instead of --sim-s simulated s (at 20x, "
-        "30 simulated s are 1.5 wall s, right after the recorder's start-up)",
+        default=WALL_S,
+        help=f"hold each scale for this many wall s (default {WALL_S:g}); 0: --sim-s simulated "
+        "s instead (at 20x, 30 simulated s are 1.5 wall s, right after the recorder's start-up)",
     )
     parser.add_argument(
         "--scales",
@@ -98,17 +104,18 @@ def main() -> None:
     args = parser.parse_args()
     scales: tuple[int, ...] = tuple(args.scales) if args.scales else SCALES
     sim_s, cpu_s = args.sim_s, args.cpu_s
+    wall_s: float | None = args.wall_s or None
     if args.quick:
-        sim_s, cpu_s, scales = 3.0, 2.0, (10, 20)
+        sim_s, cpu_s, scales, wall_s = 3.0, 2.0, (10, 20), None
+    # the replay emulator computes the flight and ToF of the whole window before it listens
+    os.environ["BENCH_REPLAY_PRECOMPUTE_WALL_S"] = f"{(wall_s or 0.0) + 15.0:g}"
     tmp = Path(tempfile.mkdtemp(prefix="bench-headroom-"))
     try:
         one_x = fly(tmp, 1.0, cpu_s, "x1", replay=False)
         runs: list[dict[str, Any]] = []
         for scale in scales:
             try:
-                runs.append(
-                    fly(tmp, float(scale), sim_s, f"x{scale}", replay=True, wall_s=args.wall_s)
-                )
+                runs.append(fly(tmp, float(scale), sim_s, f"x{scale}", replay=True, wall_s=wall_s))
             except RuntimeError as err:  # the links never came up, or a process failed
                 runs.append({"time_scale": float(scale), "source": "replay", "error": str(err)})
                 print(f"time-scale {scale}: {err}", file=sys.stderr)
@@ -119,7 +126,7 @@ def main() -> None:
         shutil.rmtree(tmp, ignore_errors=True)
     passed = [r for r in runs if r.get("all_kept")]
     best = max((r["time_scale"] for r in passed), default=0.0)
-    window = f"{args.wall_s:g} wall s" if args.wall_s else f"{sim_s:g} simulated s"
+    window = f"{wall_s:g} wall s" if wall_s else f"{sim_s:g} simulated s"
     print(
         f"## Recorder headroom: {window} per time-scale, {SCENARIO!r}; "
         f"paper rates {PAPER_FPS:g} frame/s, {PAPER_SAMPLE_HZ:g} samples/s per 100 Hz block"
@@ -162,11 +169,18 @@ def main() -> None:
         f"| recorder CPU at 1x ({cpu_s:g} s window) | {one_x['recorder_cpu_pct']:.1f} % of one "
         f"core | | |"
     )
-    if args.quick or args.scales or args.wall_s:
+    if args.quick or args.scales or args.wall_s != WALL_S:
         return  # a smoke run or a partial one leaves the last real results alone
     write_result(
         "recorder_headroom",
-        {"sim_s": sim_s, "cpu_window_s": cpu_s, "one_x": one_x, "runs": runs, "best_x": best},
+        {
+            "wall_s": wall_s,
+            "sim_s": sim_s,
+            "cpu_window_s": cpu_s,
+            "one_x": one_x,
+            "runs": runs,
+            "best_x": best,
+        },
     )
 
 
