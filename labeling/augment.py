@@ -36,8 +36,10 @@ class AugmentParams:
         """Canonical JSON (sorted keys), the ``augmentation`` column."""
         floats = (self.blur_sigma_px, self.brightness, self.vignetting)
         ints = (self.crop_size_px, self.crop_x, self.crop_y)
-        if all(type(v) is float and math.isfinite(v) for v in floats) and all(
-            type(v) is int for v in ints
+        if (
+            all(type(v) is float and math.isfinite(v) for v in floats)
+            and all(type(v) is int for v in ints)
+            and type(self.flip) is bool
         ):  # what json.dumps writes, formatted directly (float repr, sorted keys): 5x faster
             return (
                 f'{{"blur_sigma_px":{self.blur_sigma_px!r},"brightness":{self.brightness!r},'

@@ -446,11 +446,6 @@ def _states(raw: Mapping[str, list[bytes]], block_topics: list[str], path: Path)
                 break
             tables[topic] = table
     else:
-        if not tables:
-            return _merge_blocks({})
-        merged = _merge_nearest(_base_and_others(tables))
-        if merged is not None:
-            return merged
         return _merge_blocks({t: pd.DataFrame(columns) for t, columns in tables.items()})
     docs = _decode_topics({t: raw[t] for t in block_topics if t in raw}, path)
     try:
@@ -520,7 +515,7 @@ def _block_table_arrow(datas: list[bytes]) -> dict[str, NDArray[Any]] | None:
                 explicit_schema=pa.schema(fields), unexpected_field_behavior="error"
             ),
         ).flatten()
-    except (pa.ArrowInvalid, ValueError):
+    except (pa.ArrowException, ValueError, TypeError, OverflowError):  # the slow path decides
         return None
     if table.num_rows != len(datas) or any(c.null_count for c in table.columns):
         return None

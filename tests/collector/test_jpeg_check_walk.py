@@ -208,7 +208,7 @@ def test_the_coefficient_count_ends_a_block_at_64(
     assert _both(header, entropy) is expected
 
 
-def test_the_property_tests_see_every_answer() -> None:
+def test_each_result_code_is_reachable() -> None:
     # the generated inputs reach every result code (else a wrong code could go unnoticed)
     y, x = np.mgrid[0:40, 0:48]
     header, entropy = split_jpeg(encode_gray((127 + 100 * np.sin(x / 3 + y / 5)).astype(np.uint8)))

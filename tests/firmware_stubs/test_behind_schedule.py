@@ -32,19 +32,27 @@ STALL_AT_S = 1.2  # simulated; the stall ends at ~3.0 s simulated, after the clo
 def test_a_client_connecting_during_a_catch_up_gets_no_frame_from_before_the_close(
     emulator_factory: Callable[..., RunningEmulator],
 ) -> None:
-    emu = emulator_factory("--time-scale", str(SCALE), "--fault", f"tcp_close_s={CLOSE_S}")
+    # simulated time starts with the client's connect, so a slow start-up cannot put the
+    # close before the stall
+    emu = emulator_factory(
+        "--time-scale", str(SCALE), "--fault", f"tcp_close_s={CLOSE_S}", "--start-on-connect"
+    )
     pid = emu.proc.pid
+    stopped_at: list[float] = []
 
     def stall() -> None:
         time.sleep(max(0.0, STALL_AT_S / SCALE - 0.1))
         os.kill(pid, signal.SIGSTOP)
+        stopped_at.append(time.monotonic())
         time.sleep(0.6)  # 1.8 s simulated: the close is due when it wakes up
         os.kill(pid, signal.SIGCONT)
 
     stall_thread = threading.Thread(target=stall)
     stall_thread.start()
     first = receive_frames(emu.camera_port, "A", seconds=4.0)  # ends at the close (EOF)
+    first_ended_at = time.monotonic()
     stall_thread.join()
+    assert stopped_at and stopped_at[0] < first_ended_at  # the close came after the stall
     connected_s = time.monotonic()
     second = receive_frames(emu.camera_port, "A", seconds=1.5)
     assert emu.stop() == 0

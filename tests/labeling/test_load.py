@@ -180,19 +180,22 @@ def _block_messages(n: int, **overrides: bytes) -> list[bytes]:
     return rows
 
 
+ARROW_CASES = {"regular", "nan", "int-in-float-column"}  # the others take the slow path
+
+
 @pytest.mark.parametrize(
     "case",
     [
         "regular",
         "float-in-int-column",  # pandas makes the column float64; Arrow's int64 refuses it
-        "nan",  # Python's json writes NaN; Arrow's reader refuses it
+        "nan",  # Python's json writes NaN; Arrow's reader reads it as NaN too
         "extra-field",
         "int-in-float-column",  # Arrow reads 2 as 2.0, as pandas does for a mixed column
         "newline-inside",
     ],
 )
 def test_state_table_arrow_path_equals_the_message_by_message_decode(case: str) -> None:
-    from labeling.load import _decode_topics, _state_table, _states
+    from labeling.load import _block_table_arrow, _decode_topics, _state_table, _states
 
     edits = {
         "regular": {},
@@ -231,6 +234,9 @@ def test_state_table_arrow_path_equals_the_message_by_message_decode(case: str) 
     expected = _state_table(_decode_topics(raw, path), [base, other])
     got = _states(raw, [base, other], path)
     pd.testing.assert_frame_equal(got, expected)
+    # the cases Arrow reads itself, the others fall back: both ways are compared above
+    arrow_read = _block_table_arrow(raw[base]) is not None
+    assert arrow_read == (case in ARROW_CASES), (case, arrow_read)
     assert list(got.columns)[:4] == ["tick", "epoch", "host_receive_ns", "range.front"]
     if case == "nan":
         assert got["controller.yawRate"].isna().sum() == 1
