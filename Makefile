@@ -5,6 +5,9 @@ PYTHON ?= python3
 VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
+# PyTorch for the torch extra: the local CPU wheel (PIP_FIND_LINKS) and nothing else; pinned
+# with its local version so pip fails rather than fetch another build
+TORCH  ?= torch==2.13.0+cpu
 
 .PHONY: test check bench demo fuzz system-deps clean
 
@@ -35,7 +38,8 @@ bench: $(STAMP)
 $(STAMP): pyproject.toml collector/_jpegscan.c
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
-	$(BIN)/python -m pip install -q -e '.[test]'
+	$(BIN)/python -m pip install -q --only-binary=:all: '$(TORCH)'
+	$(BIN)/python -m pip install -q -e '.[test,torch]'
 	touch $(STAMP)
 
 ## system-deps: Debian packages the tests need (Chromium for the GUI tests), when run as root

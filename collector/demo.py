@@ -10,7 +10,7 @@ labels against the emulator's ground truth, and prints a summary and how to brow
     DIR/sessions/<acq>.mcap     the recordings (open them in Foxglove)
     DIR/truth/<acq>/            the emulator's ground truth (frames.parquet, samples.parquet)
     DIR/logs/                   each emulator's and recorder's output
-    DIR/dataset/                Parquet + manifest.json + data_card.md
+    DIR/dataset/                Parquet + manifest.json + README.md (the data card)
     DIR/pulp-dronet/            the PULP-Dronet v3 folder layout
 """
 

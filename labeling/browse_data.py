@@ -27,6 +27,7 @@ from labeling.browse_state import SequenceInfo, SequenceTrack
 from labeling.browse_state import timeline as bs_timeline
 from labeling.build import make_progress
 from labeling.config import BuildConfig
+from labeling.dataset_schema import jpeg_column
 from labeling.errors import BrowseError, DatasetError
 from labeling.labels import YAW_SOURCE_COLUMNS, collision_labels, yaw_rate_labels
 from labeling.load import (
@@ -366,7 +367,7 @@ class DatasetSource:
             z_m=floats("z_m"),
             yaw_deg=floats("yaw_deg"),
         )
-        images = tuple(bytes(b) for b in table.column("image").to_pylist())
+        images = tuple(bytes(b) for b in jpeg_column(table.column("image")).to_pylist())
         return _Loaded(track, images)
 
 

@@ -38,6 +38,7 @@ from labeling.config import BuildConfig
 from labeling.dataset_schema import (
     DATA_DIR,
     FRAME_SCHEMA,
+    IMAGE_BYTES_COLUMN,
     PARTITION_KEY,
     PIXELS_COLUMN,
     STATES_DIR,
@@ -64,11 +65,20 @@ BATCH_BYTES = 16 << 20
 # Parquet writing for ~9 % of their bytes, and the trainer's reads would pay it again), and no
 # dictionary for them (every image is unique; the writer would hash them all to find out)
 # (the decoded pixels likewise: stored raw, a trainer maps them without a copy)
-_RAW_COLUMNS = frozenset({"image", PIXELS_COLUMN})
+_RAW_COLUMNS = frozenset({IMAGE_BYTES_COLUMN, PIXELS_COLUMN})  # Parquet column paths
 
 
 def _compression(column: str) -> str:
     return "none" if column in _RAW_COLUMNS else "zstd"
+
+
+def _column_paths(schema: pa.Schema) -> list[str]:
+    """The Parquet leaf column paths (``image.bytes``, ``image.path``, then the others)."""
+    return [
+        f"{field.name}.{child.name}" if pa.types.is_struct(field.type) else field.name
+        for field in schema
+        for child in (field.type if pa.types.is_struct(field.type) else [field])
+    ]
 
 
 _R = TypeVar("_R")
@@ -277,7 +287,11 @@ class _PartWriters:
         for field in self.schema:
             name = field.name
             if name in self.frames:
-                columns.append(self.frames[name].take(take))
+                columns.append(self.frames[name].take(take).cast(field.type))
+            elif name == "image":  # the Hugging Face Image storage: {bytes, path: null}
+                jpegs = pa.array(own[name], type=pa.binary())
+                paths = pa.nulls(n, type=pa.string())
+                columns.append(pa.StructArray.from_arrays([jpegs, paths], fields=list(field.type)))
             elif name in self.constants:
                 columns.append(pa.array([self.constants[name]] * n, type=field.type))
             else:
@@ -295,8 +309,8 @@ class _PartWriters:
             self.writers[split] = pq.ParquetWriter(
                 self.paths[split],
                 self.schema,
-                compression={f.name: _compression(f.name) for f in self.schema},
-                use_dictionary=[f.name for f in self.schema if f.name not in _RAW_COLUMNS],
+                compression={c: _compression(c) for c in _column_paths(self.schema)},
+                use_dictionary=[c for c in _column_paths(self.schema) if c not in _RAW_COLUMNS],
             )
         self.writers[split].write_batch(self._batch(rows))
         self.buffers[split] = _Rows(self.pixels)

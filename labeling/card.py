@@ -1,6 +1,6 @@
 """Adapter. The manifest (inputs with sha256, config, seed, counts, content hash) and the data
-card (the top-level ``data_card.md`` template filled with string.Template) of a built dataset,
-with the yaw-rate histogram PNG (like the paper's Fig. 4).
+card (``README.md``: the top-level ``data_card.md`` template filled with string.Template, a
+Hugging Face dataset card) of a built dataset, with the yaw-rate histogram PNG (paper Fig. 4).
 
 ``content_sha256`` hashes every data file (``data/**``, ``states/**``: relative path and sha256,
 sorted), so two builds from the same inputs, config and seed have the same value; the manifest's
@@ -22,6 +22,7 @@ import cv2
 import numpy as np
 import pandas as pd
 
+from labeling import hub
 from labeling.build import sha256_file
 from labeling.config import SplitMethod
 from labeling.dataset_schema import (
@@ -29,6 +30,7 @@ from labeling.dataset_schema import (
     DATA_DIR,
     HISTOGRAM_FILE,
     MANIFEST_FILE,
+    PARTITION_KEY,
     SCHEMA_VERSION,
     STATES_DIR,
 )
@@ -284,7 +286,8 @@ def _plot_histogram(rows: pd.DataFrame, test: Baselines, path: Path) -> None:
 def write_card_and_manifest(
     outcome: BuildOutcome, root: Path, *, card_template: Path | None = None
 ) -> dict[str, Any]:
-    """Write manifest.json, data_card.md and the histogram into ``root``; return the manifest."""
+    """Write manifest.json, the card (README.md) and the histogram into ``root``; return the
+    manifest."""
     template_path = card_template or DEFAULT_TEMPLATE
     try:
         template = string.Template(template_path.read_text())
@@ -383,6 +386,11 @@ def write_card_and_manifest(
     )
     values = {
         "dataset_name": outcome.out.name,
+        "dataset_name_yaml": json.dumps(outcome.out.name),  # a JSON string is a YAML scalar
+        "size_category": hub.size_category(len(rows)),
+        "hf_configs": hub.configs_yaml(
+            DATA_DIR, PARTITION_KEY, {s: int((rows["split"] == s).sum()) for s in SPLITS}
+        ),
         "storage_note": storage_note,
         "tool_version": tool_version(),
         "build_date": manifest["built_at"][:10],

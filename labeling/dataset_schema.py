@@ -8,12 +8,13 @@ A built dataset directory::
       data/split=test/...
       states/<acquisition_id>.arrow               # the raw 100 Hz label/state log (Arrow IPC,
                                                   # not Parquet: `*.parquet` globs see frames only)
-      manifest.json  data_card.md  yaw_rate_histogram.png
+      manifest.json  README.md (the data card)  yaw_rate_histogram.png
 
 Read it with ``pd.read_parquet(DATASET / "data")``, ``pl.scan_parquet(DATASET / "data" / "**" /
 "*.parquet", hive_partitioning=True)`` or duckdb's ``read_parquet('DATASET/data/*/*.parquet',
-hive_partitioning = true)``. ``split`` lives in the directory name only (not in the files), so
-hive readers never see two ``split`` columns.
+hive_partitioning = true)``, or Hugging Face's ``datasets.load_dataset(DATASET)`` (README.md's
+``configs``: ``valid`` is ``validation``). ``split`` lives in the directory name only (not in the
+files), so hive readers never see two ``split`` columns. ``image`` is ``{bytes, path}``.
 """
 
 from __future__ import annotations
@@ -21,52 +22,63 @@ from __future__ import annotations
 from typing import Final
 
 import pyarrow as pa
+import pyarrow.compute as pc
 
-SCHEMA_VERSION: Final = 1
+from labeling.hub import with_features
+
+SCHEMA_VERSION: Final = 2  # 2: image a {bytes, path} struct, collision int64 (HF Image, ClassLabel)
 DATA_DIR: Final = "data"
 STATES_DIR: Final = "states"
 STATES_SUFFIX: Final = ".arrow"
 MANIFEST_FILE: Final = "manifest.json"
-DATA_CARD_FILE: Final = "data_card.md"
+DATA_CARD_FILE: Final = "README.md"  # the data card, a Hugging Face dataset card
 HISTOGRAM_FILE: Final = "yaw_rate_histogram.png"
 PARTITION_KEY: Final = "split"
 
-FRAME_SCHEMA: Final = pa.schema(
-    [
-        pa.field("acquisition_id", pa.string(), nullable=False),  # the MCAP file stem
-        pa.field("frame_seq", pa.int64(), nullable=False),  # the source frame's seq
-        pa.field("copy_index", pa.int16(), nullable=False),  # 0 original, 1.. augmented copies
-        pa.field("tick", pa.int64(), nullable=False),  # GPIO tick of the frame trailer
-        pa.field("epoch", pa.int64(), nullable=False),
-        pa.field("t_exposure_ns", pa.int64(), nullable=False),  # device clock
-        pa.field("host_receive_ns", pa.int64(), nullable=False),  # ns since the Unix epoch
-        pa.field("image", pa.binary(), nullable=False),  # JPEG bytes, grayscale
-        pa.field("width", pa.int16(), nullable=False),
-        pa.field("height", pa.int16(), nullable=False),
-        pa.field("yaw_rate", pa.float64(), nullable=False),  # label, [-1, 1], left positive
-        pa.field("collision", pa.int8(), nullable=False),  # label, 0/1
-        pa.field("range_mm", pa.int32()),  # front ToF at exposure
-        pa.field("range_status", pa.int16()),  # VL53L1x status, 0 = valid
-        pa.field("range_valid", pa.bool_(), nullable=False),
-        pa.field("yaw_rate_dps", pa.float64(), nullable=False),  # the label's source, deg/s
-        pa.field("collision_overridden", pa.bool_(), nullable=False),  # set in the browser
-        pa.field("residual_ns", pa.int64()),  # sync: t_state - t_exposure
-        pa.field("x_m", pa.float64()),
-        pa.field("y_m", pa.float64()),
-        pa.field("z_m", pa.float64()),
-        pa.field("yaw_deg", pa.float64()),
-        pa.field("augmentation", pa.string()),  # null for an original; JSON of the params
-        pa.field("source_frame_seq", pa.int64()),  # the original's seq for an augmented row
-        pa.field("scenario", pa.string(), nullable=False),
-        pa.field("path", pa.string(), nullable=False),
-        pa.field("obstacles", pa.string(), nullable=False),
-        pa.field("behaviour", pa.string(), nullable=False),
-        pa.field("light", pa.string(), nullable=False),
-        pa.field("height_m", pa.float64(), nullable=False),
-        pa.field("place_id", pa.string(), nullable=False),
-        pa.field("date", pa.string(), nullable=False),
-    ],
-    metadata={"dronet_collect.schema_version": str(SCHEMA_VERSION)},
+# Hugging Face's Image storage: the type (nullable fields) `datasets` stores an Image feature in,
+# so the features in the schema metadata apply (it checks each field equals the feature's).
+IMAGE_TYPE: Final = pa.struct([pa.field("bytes", pa.binary()), pa.field("path", pa.string())])
+IMAGE_BYTES_COLUMN: Final = "image.bytes"  # the JPEGs' Parquet column path
+
+# Each file's schema also records its Hugging Face features (labeling.hub): Image, ClassLabel.
+FRAME_SCHEMA: Final = with_features(
+    pa.schema(
+        [
+            pa.field("acquisition_id", pa.string(), nullable=False),  # the MCAP file stem
+            pa.field("frame_seq", pa.int64(), nullable=False),  # the source frame's seq
+            pa.field("copy_index", pa.int16(), nullable=False),  # 0 original, 1.. augmented copies
+            pa.field("tick", pa.int64(), nullable=False),  # GPIO tick of the frame trailer
+            pa.field("epoch", pa.int64(), nullable=False),
+            pa.field("t_exposure_ns", pa.int64(), nullable=False),  # device clock
+            pa.field("host_receive_ns", pa.int64(), nullable=False),  # ns since the Unix epoch
+            pa.field("image", IMAGE_TYPE),  # {bytes: the JPEG, grayscale; path: null}
+            pa.field("width", pa.int16(), nullable=False),
+            pa.field("height", pa.int16(), nullable=False),
+            pa.field("yaw_rate", pa.float64(), nullable=False),  # label, [-1, 1], left positive
+            pa.field("collision", pa.int64()),  # label, 0 free / 1 collision (never null)
+            pa.field("range_mm", pa.int32()),  # front ToF at exposure
+            pa.field("range_status", pa.int16()),  # VL53L1x status, 0 = valid
+            pa.field("range_valid", pa.bool_(), nullable=False),
+            pa.field("yaw_rate_dps", pa.float64(), nullable=False),  # the label's source, deg/s
+            pa.field("collision_overridden", pa.bool_(), nullable=False),  # set in the browser
+            pa.field("residual_ns", pa.int64()),  # sync: t_state - t_exposure
+            pa.field("x_m", pa.float64()),
+            pa.field("y_m", pa.float64()),
+            pa.field("z_m", pa.float64()),
+            pa.field("yaw_deg", pa.float64()),
+            pa.field("augmentation", pa.string()),  # null for an original; JSON of the params
+            pa.field("source_frame_seq", pa.int64()),  # the original's seq for an augmented row
+            pa.field("scenario", pa.string(), nullable=False),
+            pa.field("path", pa.string(), nullable=False),
+            pa.field("obstacles", pa.string(), nullable=False),
+            pa.field("behaviour", pa.string(), nullable=False),
+            pa.field("light", pa.string(), nullable=False),
+            pa.field("height_m", pa.float64(), nullable=False),
+            pa.field("place_id", pa.string(), nullable=False),
+            pa.field("date", pa.string(), nullable=False),
+        ],
+        metadata={"dronet_collect.schema_version": str(SCHEMA_VERSION)},
+    )
 )
 
 # With `[output] pixels = true` (`build --pixels`): the network input decoded, side x side uint8
@@ -82,7 +94,16 @@ def frame_schema(pixels_side_px: int | None = None) -> pa.Schema:
         return FRAME_SCHEMA
     field = pa.field(PIXELS_COLUMN, pa.binary(), nullable=False)
     metadata = {**(FRAME_SCHEMA.metadata or {}), PIXELS_SIDE_KEY.encode(): str(pixels_side_px)}
-    return FRAME_SCHEMA.append(field).with_metadata(metadata)
+    return with_features(FRAME_SCHEMA.append(field).with_metadata(metadata))
+
+
+def jpeg_column(column: pa.Array | pa.ChunkedArray) -> pa.Array:
+    """The JPEG bytes of an ``image`` column: the struct's ``bytes`` (schema 2) or the binary
+    column itself (schema 1, datasets built before the Hugging Face layout)."""
+    array = column.combine_chunks() if isinstance(column, pa.ChunkedArray) else column
+    if pa.types.is_struct(array.type):
+        return pc.struct_field(array, "bytes")
+    return array
 
 
 # Columns of states/<acquisition_id>.arrow besides the logged variables ("range.front", ...).

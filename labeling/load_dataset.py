@@ -25,7 +25,13 @@ import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from labeling.augment import centre_crop
-from labeling.dataset_schema import DATA_DIR, PARTITION_KEY, PIXELS_COLUMN, PIXELS_SIDE_KEY
+from labeling.dataset_schema import (
+    DATA_DIR,
+    PARTITION_KEY,
+    PIXELS_COLUMN,
+    PIXELS_SIDE_KEY,
+    jpeg_column,
+)
 from labeling.errors import DatasetError
 from labeling.split import SPLITS
 
@@ -92,12 +98,12 @@ def _file_batches(
             images = (
                 _pixel_array(batch.column(0), side, path)
                 if pixels
-                else _decode_all(batch.column(0).to_pylist(), side, pool, path)
+                else _decode_all(jpeg_column(batch.column(0)).to_pylist(), side, pool, path)
             )
             yield TrainingBatch(
                 images,
                 batch.column(1).to_numpy().astype(np.float64, copy=False),
-                batch.column(2).to_numpy().astype(np.int8, copy=False),
+                batch.column(2).to_numpy().astype(np.int8),
             )
     except (OSError, pa.ArrowException) as err:
         raise DatasetError(f"cannot read {str(path)!r}: {err}; rebuild the dataset") from err

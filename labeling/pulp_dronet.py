@@ -41,6 +41,7 @@ from labeling.dataset_schema import (
     PARTITION_KEY,
     STATES_DIR,
     STATES_SUFFIX,
+    jpeg_column,
 )
 from labeling.errors import DatasetError
 from labeling.split import SPLITS
@@ -135,11 +136,12 @@ def _export_acquisition(dataset: Path, acquisition_id: str, folder: Path) -> int
             first = parquet.read_row_group(0, columns=_CHAR_COLUMNS).slice(0, 1).to_pylist()[0]
             characteristics = first
         for batch in parquet.iter_batches(batch_size=128, columns=_COLUMNS):
-            for row in batch.to_pylist():
+            jpegs = jpeg_column(batch.column("image")).to_pylist()
+            for row, jpeg in zip(batch.drop_columns(["image"]).to_pylist(), jpegs, strict=True):
                 name = image_name(
                     row["tick"], row["copy_index"], row["frame_seq"], row["tick"] in duplicated
                 )
-                (images / name).write_bytes(row["image"])
+                (images / name).write_bytes(jpeg)
                 yaw_dps = float(row["yaw_rate"]) * PULP_YAW_NORMALISATION_DPS
                 labels.append((name, yaw_dps, int(row["collision"]), split))
     table = pd.DataFrame(labels, columns=list(PARTITIONED_COLUMNS))

@@ -7,6 +7,7 @@ from typing import TYPE_CHECKING
 from rich.console import Console
 from rich.table import Table
 
+from labeling.dataset_schema import DATA_CARD_FILE
 from labeling.split import SPLITS
 
 if TYPE_CHECKING:
@@ -37,4 +38,4 @@ def print_build_summary(outcome: BuildOutcome, console: Console | None = None) -
         f"balance: removed {balance.n_removed} of {balance.n_zero_before} zero-yaw frames "
         f"({balance.target}); seed {outcome.config.seed}; split by {outcome.config.split.method}"
     )
-    console.print(f"data card: {outcome.out / 'data_card.md'}")
+    console.print(f"data card: {outcome.out / DATA_CARD_FILE}")

@@ -5,6 +5,7 @@ examples every time (no example database), so a CI failure always reproduces on 
 landing never depends on luck. Timing health checks and deadlines are off: tests check
 behaviour, not speed, and CI shares two cores. ``make fuzz`` (``DRONET_FUZZ_EXAMPLES=N``) loads
 the ``fuzz`` profile instead: random seeds and many more examples, for finding new bugs.
+Hugging Face's libraries are kept off the network (set before any test imports them).
 """
 
 from __future__ import annotations
@@ -12,6 +13,9 @@ from __future__ import annotations
 import os
 
 from hypothesis import HealthCheck, settings
+
+os.environ["HF_HUB_OFFLINE"] = "1"
+os.environ["HF_DATASETS_OFFLINE"] = "1"
 
 _QUIET = [HealthCheck.too_slow, HealthCheck.data_too_large]
 settings.register_profile(

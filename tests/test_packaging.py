@@ -1,6 +1,6 @@
 """The wheel carries what the installed tool reads at run time (a non-editable install has no
 repository around it): the data card template, the JSON Schemas, the example build config, and
-the compiled Huffman walk of the camera decoder."""
+the compiled Huffman walk of the camera decoder; torch comes only with the ``torch`` extra."""
 
 from __future__ import annotations
 
@@ -37,8 +37,32 @@ def test_the_wheel_ships_the_data_card_template_and_the_schemas(tmp_path: Path) 
     with zipfile.ZipFile(wheel) as archive:
         names = set(archive.namelist())
         card = archive.read("labeling/data_card.md")
+        wheel_metadata = next(
+            archive.read(n).decode() for n in names if n.endswith(".dist-info/METADATA")
+        )
     assert card == (ROOT / "data_card.md").read_bytes()  # the top-level template itself
     assert "labeling/build.example.toml" in names
     assert [n for n in names if n.startswith("collector/_jpegscan") and n.endswith(".so")], names
     shipped = {n for n in names if n.startswith("schemas/json/")}
     assert shipped == {f"schemas/json/{p.name}" for p in (ROOT / "schemas" / "json").glob("*.json")}
+    # torch only through the extra, pinned to the one CPU build
+    requires = [line for line in wheel_metadata.splitlines() if line.startswith("Requires-Dist:")]
+    assert [r for r in requires if "torch" in r] == [
+        'Requires-Dist: torch==2.13.0; extra == "torch"'
+    ]
+
+
+def test_the_tool_never_imports_torch() -> None:
+    """The base install has no torch: only labeling.torch_dataset imports it."""
+    code = (
+        "import sys, collector.cli, labeling.build, labeling.load_dataset, labeling.hub; "
+        "assert 'torch' not in sys.modules, 'torch imported'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True, timeout=120, cwd=ROOT)
+    importers = [
+        p.relative_to(ROOT).as_posix()
+        for package in ("schemas", "collector", "labeling", "firmware_stubs")
+        for p in (ROOT / package).rglob("*.py")
+        if "import torch" in p.read_text() or "from torch" in p.read_text()
+    ]
+    assert importers == ["labeling/torch_dataset.py"]

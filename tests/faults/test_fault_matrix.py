@@ -425,7 +425,7 @@ def test_fault_matrix(tmp_path: Path) -> None:
     ).to_pandas()
     data = data[data["copy_index"] == 0].copy()
     data["acquisition_id"] = data["acquisition_id"].astype(str)
-    data["crc"] = [zlib.crc32(b) for b in data["image"]]
+    data["crc"] = [zlib.crc32(value["bytes"]) for value in data["image"]]
     threshold = BuildConfig().collision.threshold_mm
     rows = [_row(f, data, threshold) for f in flights]
     table = _markdown(rows)

@@ -49,13 +49,16 @@ def dataset(sessions: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 def _read(dataset: Path) -> pd.DataFrame:
-    return pd.read_parquet(dataset / "data")
+    """The frames, ``image`` as the JPEG bytes (stored as Hugging Face's {bytes, path})."""
+    table = pd.read_parquet(dataset / "data")
+    table["image"] = [value["bytes"] for value in table["image"]]
+    return table
 
 
 def test_layout_and_schema(dataset: Path) -> None:
     assert sorted(p.name for p in dataset.iterdir()) == [
+        "README.md",
         "data",
-        "data_card.md",
         "manifest.json",
         "states",
         "yaw_rate_histogram.png",
@@ -150,7 +153,7 @@ def test_manifest_records_inputs_config_and_counts(dataset: Path, sessions: Path
 
 
 def test_data_card_is_filled(dataset: Path) -> None:
-    card = (dataset / "data_card.md").read_text()
+    card = (dataset / "README.md").read_text()
     assert "${" not in card and "<!--" not in card
     assert "| always yaw-rate 0 (go straight) | RMSE |" in card
     assert (dataset / "yaw_rate_histogram.png").read_bytes()[:4] == b"\x89PNG"

@@ -48,7 +48,9 @@ def pixels_dataset(sessions: Path, tmp_path_factory: pytest.TempPathFactory) -> 
 
 
 def _rows_in_file_order(dataset: Path) -> pd.DataFrame:
-    return pd.concat([pd.read_parquet(p) for p in dataset_files(dataset)], ignore_index=True)
+    table = pd.concat([pd.read_parquet(p) for p in dataset_files(dataset)], ignore_index=True)
+    table["image"] = [value["bytes"] for value in table["image"]]  # Hugging Face's {bytes, path}
+    return table
 
 
 def _all(batches: list[TrainingBatch]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
