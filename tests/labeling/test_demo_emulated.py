@@ -7,6 +7,7 @@ import io
 import json
 from pathlib import Path
 
+import datasets
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
@@ -19,6 +20,7 @@ from collector.demo import (
     plan_flights,
     run_demo,
 )
+from labeling.hub import HF_SPLITS
 from tests.faults.sensor_labels import judge_on_logged_tof
 
 
@@ -38,6 +40,12 @@ def test_demo_builds_a_dataset_whose_labels_match_the_truth(tmp_path: Path) -> N
     manifest = json.loads((root / "dataset" / "manifest.json").read_text())
     assert all(i["emulated"] for i in manifest["inputs"])
     assert (root / "pulp-dronet" / "acquisition1" / "labels_partitioned.csv").exists()
+    # the Hugging Face way: the manifest's non-empty splits, each with its rows
+    loaded = datasets.load_dataset(str(root / "dataset"), cache_dir=str(tmp_path / "hf-cache"))
+    expected = {HF_SPLITS[s]: c["total"] for s, c in manifest["counts"].items() if c["total"]}
+    assert {name: split.num_rows for name, split in loaded.items()} == expected
+    first = next(iter(loaded.values()))[0]["image"]
+    assert first.mode == "L" and first.size in ((324, 244), (200, 200))
 
     results = [
         FlightResult(
