@@ -2,7 +2,8 @@
 
 Foxglove's well-known schemas are protobuf (``foxglove-schemas-protobuf``); ours are JSON
 (``schemas/json``). Foxglove ``timestamp`` fields carry the host receive time, the same clock
-as the MCAP ``log_time``, so Foxglove's panels line up across topics.
+as the MCAP ``log_time``, so Foxglove's panels line up across topics. Host times in JSON are
+``{"sec", "nsec"}`` objects (``schemas.json_time``): ns since the Unix epoch exceed 2^53.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from google.protobuf.timestamp_pb2 import Timestamp
 
 from collector.camera_stream import DecodedFrame
 from collector.matching import StateSample
+from schemas.json_time import time_json
 from schemas.topics import FRAME_CAMERA, FRAME_DRONE, FRAME_WORLD
 from schemas.wire import TICK_PERIOD_NS
 
@@ -100,22 +102,22 @@ def camera_frame(frame: DecodedFrame) -> bytes:
         "epoch": frame.epoch,
         "size_bytes": len(frame.jpeg),
         "status": frame.status.value,
-        "host_receive_ns": frame.host_receive_ns,
+        "host_receive_time": time_json(frame.host_receive_ns),
     }
     if frame.host_first_byte_ns >= 0:
-        body["host_first_byte_ns"] = frame.host_first_byte_ns
+        body["host_first_byte_time"] = time_json(frame.host_first_byte_ns)
     if frame.nina_order is not None:
         body["nina_order"] = frame.nina_order.value
     return to_json(body)
 
 
 def log_block(sample: StateSample) -> bytes:
-    """``{"tick", "tick_raw", "epoch", "host_receive_ns", "<group>": {"<name>": value}}``."""
+    """``{"tick", "tick_raw", "epoch", "host_receive_time", "<group>": {"<name>": value}}``."""
     body: dict[str, Any] = {
         "tick": sample.tick,
         "tick_raw": sample.tick_raw,
         "epoch": sample.epoch,
-        "host_receive_ns": sample.host_receive_ns,
+        "host_receive_time": time_json(sample.host_receive_ns),
     }
     for full_name, value in sample.values.items():
         group, _, name = full_name.partition(".")

@@ -33,6 +33,7 @@ from collector.sync_image import column_profile, profile_shift_px
 from collector.sync_match import SyncMatch
 from schemas import topics
 from schemas.json_schemas import SYNC_MATCH_FILE, load_schema
+from schemas.json_time import with_ns_times
 from schemas.wire import LOG_BLOCKS, LogBlockSpec
 
 F64 = NDArray[np.float64]
@@ -168,7 +169,13 @@ def _strict_json(data: bytes, topic: str, sequence: int, path: Path) -> dict[str
             f"{str(path)!r}: message {sequence} on {topic!r} is not a JSON object; "
             "pass a recording written by `dronet-collect record`"
         )
-    return doc
+    try:
+        return dict(with_ns_times(doc))  # host times: {sec, nsec}, or the integers of files before
+    except ValueError as err:
+        raise RecordingError(
+            f"{str(path)!r}: message {sequence} on {topic!r}: {err}; "
+            "pass a recording written by `dronet-collect record`"
+        ) from err
 
 
 def _check_schema(

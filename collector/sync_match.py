@@ -27,6 +27,7 @@ from collector.sync_types import (
     EpochState,
     FrameState,
 )
+from schemas.json_time import time_json, with_ns_times
 
 I64 = NDArray[np.int64]
 F64 = NDArray[np.float64]
@@ -113,12 +114,22 @@ class SyncMatch:
     yaw_deg: float | None = None
 
     def to_json(self) -> dict[str, Any]:
-        """The message as a JSON object (every schema property present, nulls included)."""
-        return {name: getattr(self, name) for name in self.__slots__}
+        """The message as a JSON object: unknown (None) fields absent, the host time a
+        ``{"sec", "nsec"}`` object (``schemas.json_time``)."""
+        body: dict[str, Any] = {}
+        for name in self.__slots__:
+            value = getattr(self, name)
+            if name == "host_receive_ns":
+                body["host_receive_time"] = time_json(value)
+            elif value is not None:
+                body[name] = value
+        return body
 
     @classmethod
     def from_json(cls, obj: dict[str, Any]) -> SyncMatch:
-        fields: dict[str, Any] = {name: obj.get(name) for name in cls.__slots__}
+        """Either form: this one's, or that of recordings made before (nulls, integer ns)."""
+        doc = with_ns_times(dict(obj))
+        fields: dict[str, Any] = {name: doc.get(name) for name in cls.__slots__}
         return cls(**fields)
 
 

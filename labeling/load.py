@@ -39,6 +39,7 @@ from labeling.load_chunks import iter_channel_messages
 from schemas import topics
 from schemas.acquisition import Characteristics
 from schemas.errors import ConfigError
+from schemas.json_time import NS_PER_S, with_ns_times
 from schemas.overrides import OVERRIDES_SUFFIX, Overrides, parse_overrides
 
 _JSON = msgspec.json.Decoder()  # what json.loads returns, ~2x faster on the log blocks
@@ -269,6 +270,9 @@ def _decode_topics(raw: Mapping[str, list[bytes]], path: Path) -> dict[str, list
             docs = _decode_json_array(b"[" + b",".join(datas) + b"]")
             if not isinstance(docs, list) or len(docs) != len(datas):
                 raise ValueError(f"{topic} holds a message that is not one JSON value")
+            for doc in docs:  # host times: {sec, nsec} objects, or the integers of files before
+                if isinstance(doc, dict):
+                    with_ns_times(doc)
             decoded[topic] = docs
     except ValueError as err:
         raise _damaged(path, err) from err
@@ -491,7 +495,11 @@ def _block_table_arrow(datas: list[bytes]) -> dict[str, NDArray[Any]] | None:
     fields: list[pa.Field] = []
     names: list[str] = []
     for key, value in first.items():
-        if isinstance(value, dict):
+        if key == _TIME_KEY:  # {sec, nsec}: host_receive_ns is computed from it below
+            if not isinstance(value, dict) or not all(type(value.get(k)) is int for k in _SEC_NSEC):
+                return None
+            fields.append(pa.field(key, pa.struct([(k, pa.int64()) for k in _SEC_NSEC])))
+        elif isinstance(value, dict):
             children = [(name, _arrow_type(v)) for name, v in value.items()]
             if not children or any(t is None for _, t in children):
                 return None
@@ -502,7 +510,10 @@ def _block_table_arrow(datas: list[bytes]) -> dict[str, NDArray[Any]] | None:
             if kind is None:
                 return None
             fields.append(pa.field(key, kind))
-    if not all(type(first.get(key)) is int for key in _ROW_KEYS):
+    timed = _TIME_KEY in first
+    if timed == (_KEY in first) or not all(
+        type(first.get(key)) is int for key in _ROW_KEYS if not (timed and key == _KEY)
+    ):
         return None  # the row keys are ints (int() of anything else: the slow path decides)
     blob = b"\n".join(datas)
     if blob.count(b"\n") != len(datas) - 1:
@@ -519,7 +530,17 @@ def _block_table_arrow(datas: list[bytes]) -> dict[str, NDArray[Any]] | None:
         return None
     if table.num_rows != len(datas) or any(c.null_count for c in table.columns):
         return None
-    return {name: table.column(name).to_numpy() for name in (*_ROW_KEYS, *names)}
+    columns = {
+        name: table.column(name).to_numpy() for name in _ROW_KEYS if name != _KEY or not timed
+    }
+    if timed:
+        sec, nsec = (table.column(f"{_TIME_KEY}.{k}").to_numpy() for k in _SEC_NSEC)
+        if (nsec < 0).any() or (nsec >= NS_PER_S).any() or (sec < 0).any():
+            return None  # what with_ns_times refuses: the slow path names the message
+        columns[_KEY] = sec * NS_PER_S + nsec
+    return {name: columns[name] for name in _ROW_KEYS} | {
+        name: table.column(name).to_numpy() for name in names
+    }
 
 
 def _state_table(docs: Mapping[str, list[dict[str, Any]]], block_topics: list[str]) -> pd.DataFrame:
@@ -545,6 +566,8 @@ def _merge_blocks(blocks: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
 
 
 _KEY = "host_receive_ns"
+_TIME_KEY = "host_receive_time"  # what the messages hold since times became {sec, nsec}
+_SEC_NSEC = ("sec", "nsec")
 _Columns = dict[str, NDArray[Any]]
 
 

@@ -10,6 +10,7 @@ import json
 from importlib import resources
 from typing import Any
 
+from schemas.json_time import json_time_schema
 from schemas.topics import log_block_schema
 from schemas.wire import LOG_TOC, LogBlockSpec, LogType
 
@@ -48,9 +49,9 @@ def log_block_json_schema(spec: LogBlockSpec) -> bytes:
             "tick": {"type": "integer", "description": "unwrapped GPIO tick"},
             "tick_raw": {"type": "integer", "description": "the 24-bit tick as received"},
             "epoch": {"type": "integer", "description": "STM32 clock epoch (reboots start one)"},
-            "host_receive_ns": {"type": "integer", "description": "ns since the Unix epoch"},
+            "host_receive_time": json_time_schema("host receive time, since the Unix epoch"),
             **groups,
         },
-        "required": ["tick", "tick_raw", "epoch", "host_receive_ns"],
+        "required": ["tick", "tick_raw", "epoch", "host_receive_time"],
     }
     return json.dumps(schema, indent=1).encode()

@@ -113,7 +113,8 @@ def node_reader() -> list[str]:
         pytest.skip(message)
     with (NODE_DIR / ".install.lock").open("w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
-        if not (NODE_DIR / "node_modules" / "@mcap" / "core").exists():
+        modules = NODE_DIR / "node_modules"
+        if not all((modules / name).exists() for name in ("@mcap/core", "fzstd", "protobufjs")):
             subprocess.run(
                 [npm, "ci", "--no-audit", "--no-fund", "--loglevel=error"],
                 cwd=NODE_DIR,
@@ -130,3 +131,30 @@ def read_with_node(node_reader: list[str], path: Path) -> dict[str, object]:
     assert proc.returncode == 0, proc.stderr
     doc: dict[str, object] = json.loads(proc.stdout)
     return doc
+
+
+def read_as_foxglove(node_reader: list[str], path: Path) -> dict[str, dict[str, Any]]:
+    """Per topic, what ``foxglove_check.mjs`` found: the channel parsed by Foxglove's rules
+    (``parsed``, ``error``), messages ``decoded`` / ``failed``, ``inexactMessages`` (a JSON
+    number the decode changed) with examples in ``inexact``."""
+    proc = subprocess.run(
+        [node_reader[0], str(NODE_DIR / "foxglove_check.mjs"), str(path)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr
+    topics: dict[str, dict[str, Any]] = json.loads(proc.stdout)["topics"]
+    return topics
+
+
+def assert_foxglove_reads_everything(
+    topics: dict[str, dict[str, Any]], counts: dict[str, int]
+) -> None:
+    """Every channel parses, every message decodes, no number differs from its bytes."""
+    assert set(topics) >= set(counts), set(counts) - set(topics)
+    for topic, found in topics.items():
+        assert found["parsed"] and found["error"] is None, (topic, found["error"])
+        assert found["decoded"] == counts.get(topic, 0) and found["failed"] == 0, (topic, found)
+        assert found.get("inexactMessages", 0) == 0, (topic, found["inexact"])

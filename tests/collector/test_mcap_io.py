@@ -20,6 +20,7 @@ from mcap.stream_reader import StreamReader
 from collector.errors import RecordingError
 from collector.mcap_io import McapSink, PartFile
 from schemas import topics
+from schemas.json_time import time_ns
 from schemas.wire import LOG_BLOCKS
 from tests.collector.mcap_samples import FakeClock, write_recording
 
@@ -110,7 +111,9 @@ def test_json_messages_follow_their_schemas(recording: bytes) -> None:
     range_msgs = [m for _s, _c, m in reader.iter_messages(topics=["/stm32/range"])]
     first = json.loads(range_msgs[3].data)
     assert {
-        k: v for k, v in first.items() if k not in ("tick", "tick_raw", "epoch", "host_receive_ns")
+        k: v
+        for k, v in first.items()
+        if k not in ("tick", "tick_raw", "epoch", "host_receive_time")
     } == {
         "range": {"front": 1003},
         "mRange": {"rangeStatusFront": 0},
@@ -119,6 +122,7 @@ def test_json_messages_follow_their_schemas(recording: bytes) -> None:
         "stateEstimateZ": {"rateYaw": 7},
     }
     assert range_msgs[3].publish_time == first["tick"] * 15_000_000  # device time from ticks
+    assert time_ns(first["host_receive_time"]) == range_msgs[3].log_time  # {sec, nsec}, exact
 
 
 def test_metadata_records(recording: bytes) -> None:

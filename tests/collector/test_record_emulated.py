@@ -31,9 +31,11 @@ from schemas.wire import LOG_BLOCKS, LOG_TICK_MODULUS
 from tests.collector.conftest import (
     DRONET,
     Emulator,
+    assert_foxglove_reads_everything,
     flying,
     inspect_json,
     land,
+    read_as_foxglove,
     read_with_node,
     start_emulator,
     start_recorder,
@@ -180,6 +182,8 @@ def test_a_second_independent_reader_agrees(
     assert channels == EXPECTED_CHANNELS
     metadata = cast(dict[str, dict[str, Any]], doc["metadata"])
     assert metadata["acquisition"]["light"] == "dark"
+    # Foxglove's channel rules accept every channel, and no JSON number changes in JavaScript
+    assert_foxglove_reads_everything(read_as_foxglove(node_reader, path), python_counts)
 
 
 @pytest.mark.slow
@@ -191,7 +195,9 @@ def test_inspect_reports_the_rates(flight: tuple[Path, Emulator, str]) -> None:
 
 
 @pytest.mark.slow
-def test_kill_9_then_recover_keeps_everything_older_than_2_s(tmp_path: Path) -> None:
+def test_kill_9_then_recover_keeps_everything_older_than_2_s(
+    tmp_path: Path, node_reader: list[str]
+) -> None:
     seed = (
         cast(int, np.random.SeedSequence().entropy) % 2**32
     )  # random moment, reproducible from the log
@@ -217,6 +223,8 @@ def test_kill_9_then_recover_keeps_everything_older_than_2_s(tmp_path: Path) -> 
     )
     assert proc.returncode == 3, proc.stdout + proc.stderr  # the unfinished chunk is lost
     messages = _messages(out)
+    counts = {topic: len(found) for topic, found in messages.items()}
+    assert_foxglove_reads_everything(read_as_foxglove(node_reader, out), counts)
     # The emulator's clock started before its ready line: a truth time older than
     # (kill - ready - 2 s) was sent more than 2 s before the kill.
     # Truth times count from the reset pulse, boot_ms (100 ms) after the process started.

@@ -173,7 +173,13 @@ def test_interpolation_continuous_and_angles() -> None:
 def test_sync_match_json_round_trip() -> None:
     m = SyncMatch(3, 120, 0, True, 1_800_000_000, HOST0, 1_805_000_000, 5_000_000, 121, 1500, 0)
     assert SyncMatch.from_json(m.to_json()) == m
-    assert m.to_json()["yaw_deg"] is None
+    body = m.to_json()
+    assert "yaw_deg" not in body  # unknown: absent (Foxglove takes one type per field)
+    assert body["host_receive_time"] == {"sec": HOST0 // 10**9, "nsec": HOST0 % 10**9}
+    assert "host_receive_ns" not in body
+    legacy = {**dict.fromkeys(SyncMatch.__slots__), **body, "host_receive_ns": HOST0}
+    del legacy["host_receive_time"]  # recordings made before: nulls, integer ns
+    assert SyncMatch.from_json(legacy) == m
 
 
 # ----------------------------------------------------------------- image motion and latency
