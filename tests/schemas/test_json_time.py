@@ -17,6 +17,7 @@ from collector.sync_io import read_recording
 from labeling.build import build_dataset
 from labeling.config import BuildConfig
 from labeling.load import load_acquisition
+from schemas import topics
 from schemas.json_time import NS_PER_S, time_json, time_ns, with_ns_times
 from tests.conftest import property_settings
 from tests.fixtures.mcap_factory import make_frames, write_acquisition, write_session
@@ -103,3 +104,42 @@ def test_unmatched_fields_are_absent_not_null(tmp_path: Path) -> None:
     assert bodies and not any(v is None for body in bodies for v in body.values())
     assert any(body.get("matched") is False for body in bodies)  # not vacuous
     assert not any("host_receive_ns" in body for body in bodies)
+
+
+def _blocks(n: int, *, legacy: bool, legacy_at: int = -1) -> list[bytes]:
+    out = []
+    for i in range(n):
+        t_ns = 1_797_435_696_274_533_218 + 10_000_000 * i
+        host = (
+            b'"host_receive_ns":%d' % t_ns
+            if legacy or i == legacy_at
+            else b'"host_receive_time":{"sec":%d,"nsec":%d}' % divmod(t_ns, NS_PER_S)
+        )
+        out.append(
+            b'{"tick":%d,"tick_raw":%d,"epoch":0,%s,"range":{"front":%d}}' % (i, i, host, 900 + i)
+        )
+    return out
+
+
+@pytest.mark.parametrize("case", ["new", "mixed"])
+def test_the_state_log_reads_time_objects_exactly(case: str) -> None:
+    from labeling.load import _block_table_arrow, _states
+
+    topic = topics.log_block_topic("range")
+    path = Path("x.mcap")
+    new = _blocks(6, legacy=False, legacy_at=3 if case == "mixed" else -1)
+    got = _states({topic: new}, [topic], path)
+    expected = _states({topic: _blocks(6, legacy=True)}, [topic], path)
+    pd.testing.assert_frame_equal(got, expected)
+    assert int(got["host_receive_ns"].iloc[0]) == 1_797_435_696_274_533_218
+    assert (_block_table_arrow(new) is not None) == (case == "new")  # Arrow reads the objects
+
+
+def test_a_malformed_time_is_a_damaged_file() -> None:
+    from labeling.errors import DatasetError
+    from labeling.load import _states
+
+    topic = topics.log_block_topic("range")
+    bad = [m.replace(b'"nsec":', b'"nsec":1', 1) for m in _blocks(3, legacy=False)]  # >= 1e9
+    with pytest.raises(DatasetError):
+        _states({topic: bad}, [topic], Path("x.mcap"))
