@@ -384,12 +384,14 @@ def write_card_and_manifest(
             "it, so a trainer reads arrays without decoding JPEGs)."
         )
     )
+    split_rows = {s: int((rows["split"] == s).sum()) for s in SPLITS}
     values = {
         "dataset_name": outcome.out.name,
         "dataset_name_yaml": json.dumps(outcome.out.name),  # a JSON string is a YAML scalar
         "size_category": hub.size_category(len(rows)),
-        "hf_configs": hub.configs_yaml(
-            DATA_DIR, PARTITION_KEY, {s: int((rows["split"] == s).sum()) for s in SPLITS}
+        "hf_configs": hub.configs_yaml(DATA_DIR, PARTITION_KEY, split_rows),
+        "hf_dataset_info": hub.dataset_info_yaml(
+            sum((root / rel).stat().st_size for rel in files if rel.startswith(f"{DATA_DIR}/")),
         ),
         "storage_note": storage_note,
         "tool_version": tool_version(),

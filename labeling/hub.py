@@ -80,3 +80,12 @@ def configs_yaml(data_dir: str, partition_key: str, rows: Mapping[str, int]) -> 
                 f'    path: "{data_dir}/{partition_key}={split}/*.parquet"',
             ]
     return "\n".join(lines)
+
+
+def dataset_info_yaml(download_size: int) -> str:
+    """The card's ``dataset_info``: the data files' bytes. ``datasets`` keys its cache on this
+    block and the configs, not on the files: without it, a dataset rebuilt in place loaded as
+    the old one from the cache."""
+    return "\n".join(
+        ["dataset_info:", "  config_name: default", f"  download_size: {download_size}"]
+    )

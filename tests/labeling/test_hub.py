@@ -104,3 +104,27 @@ def test_the_manifest_hashes_still_hold(built: Path) -> None:
     assert content_hash(on_disk) == manifest["content_sha256"]
     data_files = {p.relative_to(built).as_posix() for p in (built / "data").rglob("*.parquet")}
     assert data_files <= set(manifest["files"])
+
+
+def test_a_dataset_rebuilt_in_place_loads_as_the_new_one(tmp_path: Path) -> None:
+    write_session(tmp_path / "sessions", 4, n_frames=30)
+    out, cache = tmp_path / "ds", str(tmp_path / "cache")
+    loaded = []
+    for seed in (1, 2):  # other seeds: other balance draws, other rows
+        config = BuildConfig(seed=seed)
+        build_dataset(
+            tmp_path / "sessions", out, config, workers=1, show_progress=False, overwrite=True
+        )
+        splits = datasets.load_dataset(str(out), cache_dir=cache)
+        assert isinstance(splits, datasets.DatasetDict)
+        counts = _manifest(out)["counts"]
+        assert {HF_SPLITS[s]: c["total"] for s, c in counts.items()} == {
+            name: split.num_rows for name, split in splits.items()
+        }
+        loaded.append(list(splits["train"]["frame_seq"]))
+    assert loaded[0] != loaded[1]  # not vacuous: the second build differs
+    size = sum(p.stat().st_size for p in (out / "data").rglob("*.parquet"))
+    assert DatasetCard.load(out / DATA_CARD_FILE).data.to_dict()["dataset_info"] == {
+        "config_name": "default",
+        "download_size": size,
+    }
