@@ -35,7 +35,7 @@ fuzz: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/run_all.py
 
-$(STAMP): pyproject.toml collector/_jpegscan.c
+$(STAMP): pyproject.toml collector/camera/_jpegscan.c
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 	$(BIN)/python -m pip install -q --only-binary=:all: '$(TORCH)'

@@ -22,7 +22,7 @@ import pyarrow.parquet as pq
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap.reader import make_reader
 
-from collector import emulated
+from dronet_collect import flights as emulated
 from schemas import topics
 
 ROOT = Path(__file__).resolve().parents[1]

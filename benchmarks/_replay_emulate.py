@@ -24,11 +24,11 @@ import time
 from typing import Any
 
 import firmware_stubs.gap8
-from firmware_stubs.camera import Camera, Capture
 from firmware_stubs.cli import app
-from firmware_stubs.emulator import Emulator, EmulatorConfig
 from firmware_stubs.jpeg import encode_gap8
-from firmware_stubs.tof import TOF_PERIOD_NS
+from firmware_stubs.server import Emulator, EmulatorConfig
+from firmware_stubs.world.camera import Camera, Capture
+from firmware_stubs.world.tof import TOF_PERIOD_NS
 
 POOL_FRAMES = 40
 # covers a recorder's start-up and a benchmark window (the headroom benchmark sets it)

@@ -1,7 +1,7 @@
 """Server-side time per frame step of `dronet-collect browse` on a 5-minute acquisition.
 
 A 3000-frame acquisition at 10 frame/s (the fixture factory's contract MCAP) is opened in a real
-:class:`labeling.browse_view.BrowseApp` (viser server on an ephemeral loopback port). We time
+:class:`labeling.browse.view.BrowseApp` (viser server on an ephemeral loopback port). We time
 ``step(+1)`` over every frame (state transition, frame lookup, image, frustum, labels and the
 three uPlot series queued for the browser) and compare it with a baseline that does what viser's
 public setters do: decode the JPEG and re-encode it for the image and the frustum, and send the
@@ -23,9 +23,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from labeling import browse_state as bs  # noqa: E402
-from labeling.browse_data import open_source  # noqa: E402
-from labeling.browse_view import BrowseApp, decode_gray  # noqa: E402
+from labeling.browse import state as bs  # noqa: E402
+from labeling.browse.sources import open_source  # noqa: E402
+from labeling.browse.view import BrowseApp, decode_gray  # noqa: E402
 from tests.fixtures.mcap_factory import write_acquisition  # noqa: E402
 
 N_FRAMES = 3000  # 5 minutes at 10 frame/s

@@ -47,9 +47,9 @@ import cv2
 import numpy as np
 from _flights import CACHE, DRONET, write_result
 
-from labeling.build import build_dataset
-from labeling.config import BuildConfig
-from labeling.load import iter_jpegs, load_acquisition
+from labeling.build.config import BuildConfig
+from labeling.build.writer import build_dataset
+from labeling.recordings.load import iter_jpegs, load_acquisition
 
 N_ACQUISITIONS = 301
 N_SEEDS = 9

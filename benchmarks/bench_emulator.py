@@ -28,11 +28,11 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
-from firmware_stubs.crtp import Stm32
-from firmware_stubs.drone import Drone
 from firmware_stubs.faults import Faults
 from firmware_stubs.gap8 import Gap8, Gap8Config
 from firmware_stubs.jpeg import encode_gap8
+from firmware_stubs.stm32 import Stm32
+from firmware_stubs.world.drone import Drone
 from schemas.wire import LOG_BLOCKS, LOG_TOC, LOG_TYPE_IDS
 
 STEP_NS = 1_000_000  # advance simulated time 1 ms at a time, as a busy event loop would

@@ -4,7 +4,7 @@ One simulated minute of a recording (10 frame/s QVGA JPEGs, 2 × 100 Hz + 20 Hz 
 JSON, 100 Hz poses as protobuf) is written three ways into a temporary directory:
 
 * raw: every message payload ``f.write``-n to a plain file (the floor: no framing, no zstd);
-* sink, 0.5 s chunks: :class:`collector.mcap_io.McapSink` as the recorder uses it (zstd chunks
+* sink, 0.5 s chunks: :class:`collector.mcap_sink.McapSink` as the recorder uses it (zstd chunks
   closed every 0.5 s of recording time, all indexes, CRCs);
 * sink, size-only chunks: the same with 1 MiB chunks and no time bound (what a crash-unsafe
   writer would do).
@@ -28,7 +28,7 @@ from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 
 from collector import messages
 from collector.matching import StateSample
-from collector.mcap_io import McapSink
+from collector.mcap_sink import McapSink
 
 SECONDS = 60
 T0_NS = 1_800_000_000_000_000_000

@@ -26,7 +26,12 @@ import pandas as pd
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap.reader import make_reader
 
-from collector.emulated import start_emulator, start_recorder, stop_process, wait_until_recording
+from dronet_collect.flights import (
+    start_emulator,
+    start_recorder,
+    stop_process,
+    wait_until_recording,
+)
 
 WALL_S = 6.0
 SCALES = (1, 2, 4)

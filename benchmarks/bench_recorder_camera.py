@@ -3,8 +3,9 @@
 Emulator frames (u-turn and office-turns, GAP8 layout) as the NINA streams them, read in 64 KiB
 ``recv``s, through the two per-frame steps of ``record``:
 
-* ``StreamDecoder.feed`` (camera-decode thread): framing, the Huffman walk of every frame
-  (``collector/_jpegscan.c``) and the "does it decode" check at 1/8 scale. Baseline, same run:
+* ``StreamDecoder.feed`` (camera-decode thread): framing, the Huffman walk of every
+  frame (``collector/camera/_jpegscan.c``) and the "does it decode" check at 1/8 scale.
+  Baseline, same run:
   the same decoder with the walk of ``jpeg_check._scan_entropy_py`` (the Python reference) and
   a full-size decode check -- what session 2 ran.
 * ``ImageMotion.shift_px`` (the online matcher, writing thread): decode, column profile and mean
@@ -24,14 +25,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-import collector.camera_stream as camera_stream
-from collector.jpeg_check import _scan_entropy_py
-from collector.sync_exposure import linear_mean
-from collector.sync_image import profile_shift_px
-from collector.sync_io import ImageMotion
-from firmware_stubs.drone import Drone
+import collector.camera.stream as camera_stream
+from collector.camera.check import _scan_entropy_py
+from collector.sync.exposure import linear_mean
+from collector.sync.image_motion import profile_shift_px
+from collector.sync.recording_io import ImageMotion
 from firmware_stubs.faults import Faults
 from firmware_stubs.jpeg import encode_gap8
+from firmware_stubs.world.drone import Drone
 from schemas.wire import NinaOrder
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))

@@ -31,14 +31,14 @@ import pandas as pd
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from collector import emulated  # noqa: E402
 from collector.sync import SyncConfig, synchronise  # noqa: E402
-from collector.sync_io import config_for, read_matches, read_recording  # noqa: E402
-from collector.sync_match import (  # noqa: E402
+from collector.sync.match import (  # noqa: E402
     SyncMatch,
     interpolate_at,
     match_nearest,
 )
+from collector.sync.recording_io import config_for, read_matches, read_recording  # noqa: E402
+from dronet_collect import flights as emulated  # noqa: E402
 from schemas.wire import TICK_PERIOD_NS  # noqa: E402
 from tests.collector.test_sync_sim import SimConfig, simulate  # noqa: E402
 

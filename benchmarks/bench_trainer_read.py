@@ -10,7 +10,7 @@ flights of bench_build_scale.py, each replicated 4 times under new ids) and its
 - baseline, PULP-Dronet (``utility.DronetDatasetV3``, read from pulp-platform/pulp-dronet, not
   copied): per acquisition folder ``pd.read_csv(labels_partitioned.csv)``, then per image
   ``open(path, 'rb')`` + ``PIL.Image.open`` + ``.load()``, then ``np.asarray`` and the crop;
-- ours, JPEG column: ``labeling.load_dataset.iter_training_batches`` over
+- ours, JPEG column: ``labeling.reader.iter_training_batches`` over
   ``data/split=*/*.parquet`` (record batches of 256 rows, ``cv2.imdecode(..., IMREAD_GRAYSCALE)``
   per image, then the crop, on ``threads`` threads);
 - ours, pixels column: the same reader on the same rows built with ``build --pixels`` (the
@@ -43,7 +43,7 @@ from _flights import CACHE, DRONET, write_result
 from bench_build_scale import replicate, seed_recordings
 from PIL import Image
 
-from labeling.load_dataset import iter_training_batches
+from labeling.reader import iter_training_batches
 
 TARGET_X = 3.0
 CROP = 200
@@ -167,7 +167,7 @@ def main() -> None:
     )
     print()
     print(
-        "| reading | ours (labeling.load_dataset) | PULP-Dronet: PIL per file (baseline) "
+        "| reading | ours (labeling.reader) | PULP-Dronet: PIL per file (baseline) "
         "| ratio | target |"
     )
     print("|---|---:|---:|---:|---:|")

@@ -1,76 +1,127 @@
-"""Adapter. The root of the ``dronet-collect`` command: composes one sub-app per package.
-
-Error convention: a :class:`~schemas.errors.DronetError` (bad input the user can fix) is printed
-as one line on stderr and exits with code 2; usage errors exit 2 too (click's rule); anything else
-is a bug and keeps its traceback (exit 1).
-"""
+"""Adapter. ``dronet-collect`` sub-commands of the recording stage (``record``, ``inspect``,
+``recover``)."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+import datetime as dt
+import json
+from pathlib import Path
+from typing import Annotated
 
 import typer
-import typer.core
 
-from collector import __version__, demo_cli, recording_cli, sync_cli
-from firmware_stubs import cli as firmware_cli
-from labeling import browse_cli
-from labeling import cli as labeling_cli
-from schemas.errors import DronetError
+from collector.errors import RecordingError
+from collector.metadata import build_metadata
+from schemas.wire import DEFAULT_CAMERA_URI, DEFAULT_RADIO_URI, REAL_CAMERA_URI, REAL_RADIO_URI
 
-EXIT_BAD_INPUT = 2
+EXIT_LOST = 3
 
-
-class DronetGroup(typer.core.TyperGroup):
-    """Turns our errors into one line on stderr and exit code 2, whichever command raised."""
-
-    # ctx is typed Any: typer >= 0.29 vendors click, older typers use click itself.
-    def invoke(self, ctx: Any) -> Any:
-        try:
-            return super().invoke(ctx)
-        except DronetError as err:
-            typer.echo(f"dronet-collect: error: {err}", err=True)
-            raise typer.Exit(EXIT_BAD_INPUT) from None
+app = typer.Typer()
 
 
-app = typer.Typer(
-    name="dronet-collect",
-    cls=DronetGroup,
-    no_args_is_help=True,
-    pretty_exceptions_enable=False,  # a bug keeps its plain traceback
-    add_completion=False,
-    help="Record, synchronise, label and export nano-drone visual-navigation datasets "
-    "(Crazyflie 2.1 + AI-deck, PULP-Dronet v3 style). Works with no drone: `emulate` plays one.",
-)
-for sub_app in (
-    firmware_cli.app,
-    recording_cli.app,
-    labeling_cli.app,
-    browse_cli.app,
-    sync_cli.app,
-    demo_cli.app,
-):
-    app.add_typer(sub_app)
-
-
-def _print_version(value: bool) -> None:
-    if value:
-        typer.echo(f"dronet-collect {__version__}")
-        raise typer.Exit
-
-
-@app.callback()
-def root(
-    version: Annotated[
-        bool,
+@app.command("record")
+def record_command(
+    out: Annotated[Path, typer.Option("--out", help="Directory of the recordings.")],
+    radio: Annotated[
+        str,
         typer.Option(
-            "--version", callback=_print_version, is_eager=True, help="Print the version and exit."
+            help=f"cflib URI of the STM32: {DEFAULT_RADIO_URI} (emulator), {REAL_RADIO_URI}."
         ),
-    ] = False,
+    ] = DEFAULT_RADIO_URI,
+    camera: Annotated[
+        str,
+        typer.Option(help=f"AI-deck stream: {DEFAULT_CAMERA_URI} (emulator), {REAL_CAMERA_URI}."),
+    ] = DEFAULT_CAMERA_URI,
+    duration: Annotated[
+        float | None,
+        typer.Option(min=0.1, help="Seconds to record; default: until Ctrl-C / SIGTERM."),
+    ] = None,
+    name: Annotated[
+        str | None,
+        typer.Option(help="File stem = acquisition id; default acq-<UTC date-time>."),
+    ] = None,
+    meta: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="KEY=VALUE acquisition characteristic (light=dark), or record.key=VALUE "
+            "for another metadata record (emulator.seed=7). Repeatable."
+        ),
+    ] = None,
+    meta_file: Annotated[
+        Path | None,
+        typer.Option(exists=True, dir_okay=False, help="TOML: characteristics, [record] tables."),
+    ] = None,
+    connect_timeout: Annotated[
+        float, typer.Option(min=0.1, help="Seconds to wait for each link to answer.")
+    ] = 10.0,
 ) -> None:
-    """Record, synchronise, label and export nano-drone visual-navigation datasets."""
+    """Record one acquisition from the drone (or `emulate`) into OUT/NAME.mcap."""
+    from collector.recorder import RecordConfig, record  # cflib, mcap: only when recording
+    from collector.sync.online import recorder_matcher
+
+    now = dt.datetime.now(dt.UTC)
+    stem = name or f"acq-{now:%Y%m%dT%H%M%SZ}"
+    if not stem or "/" in stem or stem.startswith("."):
+        raise RecordingError(f"bad --name {stem!r}; use a plain file stem like 'corridor-01'")
+    toml_text = meta_file.read_text() if meta_file is not None else None
+    metadata = build_metadata(
+        meta or [], toml_text, source=str(meta_file), today=now.date().isoformat()
+    )
+    config = RecordConfig(
+        radio_uri=radio,
+        camera_uri=camera,
+        out_dir=out,
+        name=stem,
+        duration_s=duration,
+        connect_timeout_s=connect_timeout,
+        metadata=metadata,
+    )
+    result = record(config, matcher=recorder_matcher(config.blocks, config.metadata))
+    typer.echo(result.summary_line())
 
 
-def main() -> None:
-    """Console-script entry point."""
-    app()
+@app.command("inspect")
+def inspect_command(
+    file: Annotated[Path, typer.Argument(exists=True, dir_okay=False, help="Any MCAP file.")],
+    as_json: Annotated[bool, typer.Option("--json", help="Print JSON instead of text.")] = False,
+    plot: Annotated[
+        Path | None, typer.Option("--plot", help="Write the sync residual histogram (PNG) here.")
+    ] = None,
+) -> None:
+    """Duration, messages and rates per topic, gaps, anomalies and metadata of an MCAP file,
+    and its sync quality (drift, latency, residual percentiles, unmatched frames)."""
+    from collector.inspect import format_inspection, inspect_file
+    from collector.sync.quality import format_sync_quality, sync_quality
+    from collector.sync.recording_io import read_matches
+
+    result = inspect_file(file)
+    matches, sync_metadata = read_matches(file)
+    quality = sync_quality(matches, sync_metadata)
+    if plot is not None:
+        from collector.sync.plot import write_residual_histogram  # matplotlib
+
+        write_residual_histogram(plot, matches, quality, file.name)
+    if as_json:
+        typer.echo(json.dumps({**json.loads(result.to_json()), "sync": quality.to_dict()}))
+    else:
+        typer.echo("\n".join([*format_inspection(result), *format_sync_quality(quality)]))
+
+
+@app.command("recover")
+def recover_command(
+    source: Annotated[
+        Path, typer.Argument(exists=True, dir_okay=False, help="Truncated or damaged MCAP.")
+    ],
+    out: Annotated[Path, typer.Option("-o", "--out", help="The complete MCAP to write.")],
+) -> None:
+    """Salvage a crashed recording (e.g. NAME.mcap.part) into a complete MCAP file.
+
+    Exit 0 when nothing was lost, 3 when something was (the kept part is written anyway).
+    """
+    from collector.recover import recover_file
+
+    report = recover_file(source, out)
+    typer.echo(f"wrote {out}")
+    typer.echo("\n".join(report.summary_lines()))
+    if report.lost_anything:
+        raise typer.Exit(EXIT_LOST)

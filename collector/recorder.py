@@ -29,16 +29,16 @@ from rich.live import Live
 from rich.text import Text
 
 from collector import __version__, messages
-from collector.camera_client import CameraClient
-from collector.camera_stream import DecodedFrame, DecoderCounters, FrameStatus
+from collector.camera.client import CameraClient
+from collector.camera.stream import DecodedFrame, DecoderCounters, FrameStatus
 from collector.errors import RecordingError
 from collector.matching import FrameEvent, MatchMessage, OnlineMatcher, StateSample
-from collector.mcap_io import DEFAULT_FLUSH_INTERVAL_NS, PART_SUFFIX, McapSink, PartFile
+from collector.mcap_sink import DEFAULT_FLUSH_INTERVAL_NS, PART_SUFFIX, McapSink, PartFile
 from collector.messages import LogLevel, tick_time_ns
 from collector.radio import RadioClient, RadioSample
-from collector.sync_report import TickRateMeter, time_scale_problem
-from collector.sync_types import RANGE_VAR
-from collector.ticks import TickUnwrapper
+from collector.sync.model import RANGE_VAR
+from collector.sync.quality import TickRateMeter, time_scale_problem
+from collector.sync.ticks import TickUnwrapper
 from schemas import topics
 from schemas.json_schemas import (
     CAMERA_FRAME_FILE,

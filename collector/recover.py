@@ -33,7 +33,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, IndexType, Writer
 
 from collector.errors import RecordingError
-from collector.mcap_io import READ_ERRORS, write_atomically
+from collector.mcap_sink import READ_ERRORS, write_atomically
 
 MAGIC = b"\x89MCAP0\r\n"
 _FRAME = struct.Struct("<BQ")

@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 
 from firmware_stubs.faults import describe_faults, parse_faults
-from firmware_stubs.scenarios import DEFAULT_SCENARIO, SCENARIOS
+from firmware_stubs.world.scenarios import DEFAULT_SCENARIO, SCENARIOS
 from schemas.wire import DEFAULT_CAMERA_PORT, DEFAULT_RADIO_PORT, NOMINAL_FPS
 
 app = typer.Typer()
@@ -81,7 +81,7 @@ def emulate(
         for name, default, text in describe_faults():
             typer.echo(f"{name:18s} default {default:8s} {text}")
         return
-    from firmware_stubs.emulator import Emulator, EmulatorConfig  # cv2, pyarrow: when emulating
+    from firmware_stubs.server import Emulator, EmulatorConfig  # cv2, pyarrow: when emulating
 
     config = EmulatorConfig(
         scenario=scenario,

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from firmware_stubs.world import IntArray
+from firmware_stubs.world.world import IntArray
 from schemas.wire import TICK_PERIOD_NS
 
 BLOCK_EDGES = 8192

@@ -15,9 +15,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from firmware_stubs.drone import Drone
 from firmware_stubs.faults import Faults
 from firmware_stubs.gap8 import FrameTruth, Gap8, Gap8Config, image_of
+from firmware_stubs.world.drone import Drone
 
 SHEET_SCENARIOS = (
     ("corridor-dark", "dark corridor, 0.5 m"),

@@ -29,9 +29,9 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from firmware_stubs.drone import Drone
 from firmware_stubs.jpeg import encode_gap8, split_chunks
-from firmware_stubs.world import first_hit
+from firmware_stubs.world.drone import Drone
+from firmware_stubs.world.world import first_hit
 from schemas.wire import JPEG_EOI, NOMINAL_FPS, NinaOrder
 
 READOUT_NS = 8_000_000

@@ -14,7 +14,7 @@ one column per log variable by full name (``range.front``...), null where the bl
 Values are what the host decodes (after packing to the fetch type).
 
 ``faults.json``: injected fault events that reached the host, by kind (``{"tcp_rst": 1,
-"frames_jpeg_truncate": 4, "log_packets_short": 12, ...}``; see ``firmware_stubs.emulator``).
+"frames_jpeg_truncate": 4, "log_packets_short": 12, ...}``; see ``firmware_stubs.server``).
 """
 
 from __future__ import annotations

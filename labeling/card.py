@@ -23,8 +23,11 @@ import numpy as np
 import pandas as pd
 
 from labeling import hub
-from labeling.build import sha256_file
-from labeling.config import SplitMethod
+from labeling.build.config import SplitMethod
+from labeling.build.labels import BIN_NAMES
+from labeling.build.split import SPLITS
+from labeling.build.stats import Baselines, baselines, split_bin_counts, yaw_histogram
+from labeling.build.writer import sha256_file
 from labeling.dataset_schema import (
     DATA_CARD_FILE,
     DATA_DIR,
@@ -35,12 +38,9 @@ from labeling.dataset_schema import (
     STATES_DIR,
 )
 from labeling.errors import DatasetError
-from labeling.labels import BIN_NAMES
-from labeling.split import SPLITS
-from labeling.stats import Baselines, baselines, split_bin_counts, yaw_histogram
 
 if TYPE_CHECKING:
-    from labeling.build import BuildOutcome
+    from labeling.build.writer import BuildOutcome
 
 # the top-level data_card.md, shipped inside the package through the link labeling/data_card.md
 DEFAULT_TEMPLATE = Path(__file__).with_name("data_card.md")
@@ -378,7 +378,7 @@ def write_card_and_manifest(
             f"This build also stores the network input decoded (`[output] pixels = true`): "
             f"`pixels` is {side}x{side} uint8, row-major, PULP-Dronet's CenterCrop of the "
             "originals and each augmented copy before its JPEG encoding; "
-            "`labeling.load_dataset.iter_training_batches` reads it without decoding."
+            "`labeling.reader.iter_training_batches` reads it without decoding."
             if config.output.pixels
             else "Built without the optional decoded `pixels` column (`build --pixels` adds "
             "it, so a trainer reads arrays without decoding JPEGs)."

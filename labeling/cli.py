@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from labeling.config import BuildConfig, ExportFormat, OutputConfig, parse_config
+from labeling.build.config import BuildConfig, ExportFormat, OutputConfig, parse_config
 from labeling.errors import DatasetError
 
 # The stage modules (pyarrow, cv2, matplotlib) are imported inside the commands, so that
@@ -61,7 +61,7 @@ def build(
     a data card. The dataset appears atomically: on any error nothing is left at --out."""
     from dataclasses import replace
 
-    from labeling.build import build_dataset
+    from labeling.build.writer import build_dataset
     from labeling.summary import print_build_summary
 
     build_config = load_config(config, seed)
@@ -90,7 +90,7 @@ def export(
 ) -> None:
     """Export a built dataset to another layout (PULP-Dronet v3 folders, loaded unchanged by its
     training code)."""
-    from labeling.pulp_dronet import export_pulp_dronet
+    from labeling.export.pulp_dronet import export_pulp_dronet
 
     result = export_pulp_dronet(dataset, out, overwrite=overwrite)
     typer.echo(

@@ -7,11 +7,11 @@ from typing import TYPE_CHECKING
 from rich.console import Console
 from rich.table import Table
 
+from labeling.build.split import SPLITS
 from labeling.dataset_schema import DATA_CARD_FILE
-from labeling.split import SPLITS
 
 if TYPE_CHECKING:
-    from labeling.build import BuildOutcome
+    from labeling.build.writer import BuildOutcome
 
 
 def print_build_summary(outcome: BuildOutcome, console: Console | None = None) -> None:

@@ -21,11 +21,11 @@ import torch
 from numpy.typing import NDArray
 from torch.utils.data import Dataset
 
-from labeling.augment import centre_crop
+from formats.jpeg import decode_gray
+from labeling.build.augment import centre_crop
 from labeling.dataset_schema import PIXELS_COLUMN, PIXELS_SIDE_KEY, jpeg_column
 from labeling.errors import DatasetError
-from labeling.jpeg import decode_gray
-from labeling.load_dataset import DEFAULT_SIDE_PX, dataset_files
+from labeling.reader import DEFAULT_SIDE_PX, dataset_files
 
 Transform = Callable[[torch.Tensor], torch.Tensor]
 KEY_COLUMNS = ("acquisition_id", "frame_seq", "copy_index")

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-PACKAGES = ("schemas", "firmware_stubs", "collector", "labeling")
+PACKAGES = ("dronet_collect", "collector", "labeling", "firmware_stubs", "formats", "schemas")
 LINT_IMPORTS = Path(sys.executable).with_name("lint-imports")
 
 
@@ -69,9 +69,11 @@ def test_the_tree_passes(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("module", "line", "contract"),
     [
-        ("firmware_stubs/__init__.py", "import labeling.errors", "meet only through files"),
-        ("labeling/__init__.py", "import collector.errors", "meet only through files"),
-        ("schemas/topics.py", "import collector", "imports no other project package"),
+        ("firmware_stubs/__init__.py", "import labeling.errors", "layers"),
+        ("labeling/__init__.py", "import collector.errors", "layers"),
+        ("collector/errors.py", "import dronet_collect.cli", "layers"),
+        ("formats/atomic.py", "import labeling.errors", "layers"),
+        ("schemas/topics.py", "import collector", "layers"),
         ("schemas/wire.py", "import socket", "pure modules do no I/O"),
         ("schemas/overrides.py", "import mcap", "pure modules do no I/O"),
     ],

@@ -10,7 +10,7 @@ import typer
 from typer.testing import CliRunner
 
 from collector import __version__
-from collector.cli import DronetGroup, app
+from dronet_collect.cli import DronetGroup, app
 from schemas.errors import DronetError
 
 runner = CliRunner()
@@ -74,7 +74,10 @@ def test_console_script_is_installed() -> None:
 
 def test_runs_as_a_module() -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "collector", "--help"], capture_output=True, text=True, check=False
+        [sys.executable, "-m", "dronet_collect", "--help"],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert proc.returncode == 0, proc.stderr
     assert "Record, synchronise, label and export" in proc.stdout
@@ -85,7 +88,7 @@ def test_the_command_root_imports_no_heavy_stage_library() -> None:
     # (viser, matplotlib, pyarrow, cflib: seconds on a busy box) are imported inside the
     # commands that need them.
     code = (
-        "import sys, collector.cli; "
+        "import sys, dronet_collect.cli; "
         "print(' '.join(m for m in ('viser', 'matplotlib', 'pyarrow', 'cflib') "
         "if m in sys.modules))"
     )

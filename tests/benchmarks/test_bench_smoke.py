@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from labeling.build import build_dataset
-from labeling.config import BuildConfig, OutputConfig
-from labeling.pulp_dronet import export_pulp_dronet
+from labeling.build.config import BuildConfig, OutputConfig
+from labeling.build.writer import build_dataset
+from labeling.export.pulp_dronet import export_pulp_dronet
 from tests.fixtures.mcap_factory import write_session
 
 SCRIPT = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_trainer_read.py"

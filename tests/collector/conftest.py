@@ -17,8 +17,8 @@ from typing import Any
 
 import pytest
 
-from collector import emulated
-from collector.emulated import EmulatorProcess
+from dronet_collect import flights as emulated
+from dronet_collect.flights import EmulatorProcess
 
 DRONET = str(Path(sys.executable).with_name("dronet-collect"))
 NODE_DIR = Path(__file__).with_name("node")

@@ -9,8 +9,8 @@ from pathlib import Path
 
 import numpy as np
 
-from collector.camera_stream import DecodedFrame, DecoderCounters, StreamDecoder
-from collector.mcap_io import McapSink
+from collector.camera.stream import DecodedFrame, DecoderCounters, StreamDecoder
+from collector.mcap_sink import McapSink
 from collector.radio import RadioSample
 from collector.recorder import LogEvent, RecordConfig, RecordingSession
 from schemas.wire import NinaOrder

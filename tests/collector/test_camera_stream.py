@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from collector.camera_stream import (
+from collector.camera.stream import (
     DecodedFrame,
     FrameStatus,
     StreamDecoder,
@@ -254,9 +254,9 @@ def test_frames_merged_by_nina_never_pass_as_images(seed: int) -> None:
     # The emulated GAP8 drops 30 % of final chunks as NINA's `size != 12` filter does
     # (aideck-stream.md §4 row 3): frame k's entropy runs into k+1's. Seed 5 merges the second
     # frame, before the decoder knows the frame period; both seeds merge many in a row.
-    from firmware_stubs.drone import Drone
     from firmware_stubs.faults import parse_faults
     from firmware_stubs.gap8 import Gap8, Gap8Config
+    from firmware_stubs.world.drone import Drone
 
     gap8 = Gap8(Drone("u-turn", seed, parse_faults([])), Gap8Config(final_4b_rate=0.3))
     decoder = StreamDecoder()

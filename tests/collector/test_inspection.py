@@ -9,8 +9,8 @@ from pathlib import Path
 from mcap.writer import Writer
 from typer.testing import CliRunner
 
-from collector.cli import app
-from collector.inspection import inspect_stream
+from collector.inspect import inspect_stream
+from dronet_collect.cli import app
 from schemas import topics
 from tests.collector.mcap_samples import write_recording
 

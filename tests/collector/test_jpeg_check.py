@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from collector.jpeg_check import ScanResult, scan_entropy
+from collector.camera.check import ScanResult, scan_entropy
 from tests.collector.gap8_stream import encode_gray, random_jpeg, split_jpeg
 
 

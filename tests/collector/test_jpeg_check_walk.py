@@ -1,4 +1,5 @@
-"""The C Huffman walk (collector/_jpegscan.c) against the Python reference walk, and on real frames.
+"""The C Huffman walk (collector/camera/_jpegscan.c) against the Python reference walk, and on
+real frames.
 
 The property tests generate intact, truncated, damaged and random entropy data, for real libjpeg
 tables and for arbitrary (also over-subscribed) Huffman tables built into a header here, and ask
@@ -15,8 +16,8 @@ import numpy as np
 import pytest
 from hypothesis import given
 
-from collector import _jpegscan
-from collector.jpeg_check import (
+from collector.camera import _jpegscan
+from collector.camera.check import (
     HuffmanTables,
     ScanResult,
     _scan_entropy_py,
@@ -24,9 +25,9 @@ from collector.jpeg_check import (
     scan_entropy,
     walk_py,
 )
-from firmware_stubs.drone import Drone
 from firmware_stubs.faults import Faults
 from firmware_stubs.jpeg import encode_gap8
+from firmware_stubs.world.drone import Drone
 from tests.collector.gap8_stream import encode_gray, split_jpeg
 from tests.conftest import property_settings
 

@@ -18,7 +18,7 @@ from mcap.reader import NonSeekingReader, make_reader
 from mcap.stream_reader import StreamReader
 
 from collector.errors import RecordingError
-from collector.mcap_io import McapSink, PartFile
+from collector.mcap_sink import McapSink, PartFile
 from schemas import topics
 from schemas.json_time import time_ns
 from schemas.wire import LOG_BLOCKS

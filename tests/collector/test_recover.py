@@ -13,9 +13,9 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from collector.cli import app
 from collector.errors import RecordingError
 from collector.recover import count_messages, readable_prefix, recover_file, recover_stream
+from dronet_collect.cli import app
 from tests.collector.mcap_samples import FakeClock, write_recording
 
 runner = CliRunner()
@@ -81,7 +81,7 @@ def test_any_truncation_keeps_a_prefix_of_whole_chunks(cut: float) -> None:
     full = _log_times_by_topic(complete)
     kept = _log_times_by_topic(out.getvalue())
     # per channel a prefix: nothing invented, nothing out of order (the images have chunks of
-    # their own, written after the other channels' chunk of the same interval: collector.mcap_io)
+    # their own, written after the other channels' chunk of the same interval: collector.mcap_sink)
     for topic, times in kept.items():
         assert times == full[topic][: len(times)], topic
 

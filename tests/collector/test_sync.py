@@ -11,7 +11,7 @@ from hypothesis import strategies as st
 
 from collector.errors import SyncError
 from collector.sync import SyncConfig, SyncEngine, synchronise
-from collector.sync_clock import (
+from collector.sync.clock import (
     EpochRule,
     assign_epochs,
     fit_clock_line,
@@ -20,9 +20,9 @@ from collector.sync_clock import (
     truncated_normal_mean,
     wrap_ticks,
 )
-from collector.sync_image import column_profile, profile_shift_px
-from collector.sync_latency import LatencySource, estimate_latency
-from collector.sync_match import SyncMatch, interpolate_at, match_nearest
+from collector.sync.image_motion import column_profile, profile_shift_px
+from collector.sync.latency import LatencySource, estimate_latency
+from collector.sync.match import SyncMatch, interpolate_at, match_nearest
 from schemas.wire import LOG_BLOCKS, LOG_TICK_MODULUS, LogBlockSpec
 from tests.collector.test_sync_sim import SimConfig, simulate
 

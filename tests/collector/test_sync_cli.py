@@ -12,12 +12,12 @@ import pytest
 from mcap.reader import make_reader
 from typer.testing import CliRunner
 
-from collector.cli import app
 from collector.errors import SyncError
 from collector.matching import FrameEvent, StateSample
 from collector.sync import SyncConfig, synchronise
-from collector.sync_io import read_matches, read_recording
-from collector.sync_online import RecorderMatcher, recorder_matcher
+from collector.sync.online import RecorderMatcher, recorder_matcher
+from collector.sync.recording_io import read_matches, read_recording
+from dronet_collect.cli import app
 from schemas.wire import LOG_BLOCKS
 from tests.collector.test_sync_sim import SimConfig, simulate
 from tests.fixtures.mcap_factory import write_acquisition

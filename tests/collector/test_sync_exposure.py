@@ -1,4 +1,4 @@
-"""collector.sync_exposure and the guards of collector.sync_clock against bursty arrivals."""
+"""collector.sync.exposure and the guards of collector.sync.clock against bursty arrivals."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from collector.sync_clock import (
+from collector.sync.clock import (
     ClockLine,
     EpochRule,
     assign_epochs,
@@ -17,8 +17,8 @@ from collector.sync_clock import (
     fit_clock_line,
     fit_plausible_line,
 )
-from collector.sync_epoch import ReadCheck
-from collector.sync_exposure import (
+from collector.sync.epoch import ReadCheck
+from collector.sync.exposure import (
     AeModel,
     ExposureTracker,
     anchor_offset,

@@ -12,7 +12,7 @@ import pytest
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from mcap.reader import make_reader
 
-from collector.sync_io import read_matches
+from collector.sync.recording_io import read_matches
 from schemas import topics
 from tests.collector.conftest import (
     DRONET,

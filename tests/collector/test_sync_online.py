@@ -7,7 +7,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from collector.sync import SyncConfig, SyncEngine, synchronise
-from collector.sync_match import SyncMatch
+from collector.sync.match import SyncMatch
 from tests.collector.test_sync_sim import SimConfig, SimRecording, simulate
 
 MS = 1_000_000

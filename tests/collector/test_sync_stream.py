@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from collector.camera_stream import StreamDecoder
+from collector.camera.stream import StreamDecoder
 from collector.sync import SyncConfig, SyncEngine
-from collector.sync_latency import LatencySource, fit_stream_line
+from collector.sync.latency import LatencySource, fit_stream_line
 from schemas.wire import LOG_BLOCKS, NinaOrder
 from tests.collector.gap8_stream import frame_writes, random_jpeg, split_jpeg
 

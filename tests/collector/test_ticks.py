@@ -5,7 +5,7 @@ from __future__ import annotations
 from hypothesis import given
 from hypothesis import strategies as st
 
-from collector.ticks import REORDER_TICKS, TickUnwrapper, UnwrappedTick
+from collector.sync.ticks import REORDER_TICKS, TickUnwrapper, UnwrappedTick
 from schemas.wire import LOG_TICK_MODULUS
 
 M = LOG_TICK_MODULUS

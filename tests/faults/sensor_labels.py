@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
-from labeling.config import CollisionConfig
+from labeling.build.config import CollisionConfig
 
 # labels are judged on the logged ToF values within this of the true exposure: one 15 ms tick
 # (the matcher's resolution) plus the exposure estimate's error

@@ -19,8 +19,8 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner, Result
 
-from collector.cli import app
-from collector.sync_report import implausible_epochs
+from collector.sync.quality import implausible_epochs
+from dronet_collect.cli import app
 from tests.collector.conftest import (
     DRONET,
     start_emulator,

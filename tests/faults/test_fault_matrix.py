@@ -43,7 +43,7 @@ import pytest
 from foxglove_schemas_protobuf.Log_pb2 import Log
 from mcap.reader import make_reader
 
-from labeling.config import BuildConfig
+from labeling.build.config import BuildConfig
 from schemas import topics
 from tests.collector.conftest import (
     DRONET,

@@ -5,7 +5,7 @@ on every run, so a CI failure always reproduces locally and a landing never fail
 ``make fuzz`` runs the open-ended campaign (random seeds, ``DRONET_FUZZ_EXAMPLES`` examples per
 test, 20 000 by default); every bug it finds is pinned below as an ``@example``.
 
-* The camera byte stream (:class:`collector.camera_stream.StreamDecoder`): intact streams cut
+* The camera byte stream (:class:`collector.camera.stream.StreamDecoder`): intact streams cut
   at arbitrary read boundaries come out byte-exact; damaged streams (flipped, inserted and
   deleted bytes, cuts, connection ends) raise nothing, and the counters account for every byte
   fed and every frame emitted.
@@ -30,10 +30,10 @@ from cflib.crazyflie.log import LogConfig
 from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
 from hypothesis import example, given
 
-from collector.camera_stream import FrameStatus, StreamDecoder
+from collector.camera.stream import FrameStatus, StreamDecoder
 from collector.matching import StateSample
 from collector.messages import log_block
-from collector.ticks import TickUnwrapper
+from collector.sync.ticks import TickUnwrapper
 from schemas.wire import LOG_BLOCKS, LOG_TICK_MODULUS, LOG_TOC, LogType, NinaOrder
 from tests.collector.gap8_stream import random_jpeg, split_jpeg, stream_writes
 from tests.conftest import property_settings
@@ -251,7 +251,7 @@ def test_the_tick_unwrapper_keeps_the_raw_ticks_and_epochs_only_grow(raws: list[
     for raw in raws:
         out = unwrapper.unwrap(raw)
         # a late packet from just before a wrap that preceded the first one seen moves the
-        # epoch base up (collector/ticks.py): no tick is ever negative
+        # epoch base up (collector/sync/ticks.py): no tick is ever negative
         assert out.tick % LOG_TICK_MODULUS == raw and out.tick >= 0
         assert out.epoch >= epoch
         epoch = out.epoch

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from collector import emulated
-from collector.emulated import EmulatorProcess
+from dronet_collect import flights as emulated
+from dronet_collect.flights import EmulatorProcess
 
 SCRIPT = Path(sys.executable).with_name("dronet-collect")
 RunningEmulator = EmulatorProcess

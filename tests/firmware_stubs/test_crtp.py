@@ -6,7 +6,7 @@ import struct
 
 import pytest
 
-from firmware_stubs.crtp import LOG_CRC, Stm32
+from firmware_stubs.stm32 import LOG_CRC, Stm32
 from schemas.wire import LOG_TOC
 
 PEER = ("127.0.0.1", 40000)

@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from firmware_stubs.drone import Drone
 from firmware_stubs.faults import Faults
 from firmware_stubs.gap8 import FrameTruth, Gap8, Gap8Config, image_of
-from firmware_stubs.tof import Tof
+from firmware_stubs.world.drone import Drone
+from firmware_stubs.world.tof import Tof
 
 
 def _frames(scenario: str, seconds: float) -> list[tuple[FrameTruth, np.ndarray]]:

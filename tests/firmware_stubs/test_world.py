@@ -8,15 +8,15 @@ from hypothesis import given
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from collector.cli import app
+from dronet_collect.cli import app
 from firmware_stubs.clock import ClockConfig, TickClock
-from firmware_stubs.drone import Drone
 from firmware_stubs.errors import EmulatorError
 from firmware_stubs.faults import Faults, parse_faults
-from firmware_stubs.flight import DEAD_ZONE, apply_dead_zone
 from firmware_stubs.gap8 import Gap8, Gap8Config
-from firmware_stubs.scenarios import SCENARIOS, arc_lengths, build_floor_plan
-from firmware_stubs.world import SurfaceKind, Surfaces, cast_rays
+from firmware_stubs.world.drone import Drone
+from firmware_stubs.world.flight import DEAD_ZONE, apply_dead_zone
+from firmware_stubs.world.scenarios import SCENARIOS, arc_lengths, build_floor_plan
+from firmware_stubs.world.world import SurfaceKind, Surfaces, cast_rays
 from schemas.acquisition import Behaviour, Light, Obstacles, PathKind, Scenario
 from schemas.wire import NinaOrder
 

@@ -8,15 +8,15 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from labeling.augment import (
+from formats.jpeg import decode_gray, encode_jpeg, jpeg_dimensions
+from labeling.build.augment import (
     AugmentParams,
     augment_image,
     augment_yaw_rate,
     centre_crop,
     draw_params,
 )
-from labeling.config import AugmentConfig
-from labeling.jpeg import decode_gray, encode_jpeg, jpeg_dimensions
+from labeling.build.config import AugmentConfig
 
 FRAME = (np.arange(244 * 324).reshape(244, 324) % 251).astype(np.uint8)
 

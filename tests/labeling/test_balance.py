@@ -6,8 +6,8 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from labeling.balance import balance_zero_yaw, zero_yaw_removal_count
-from labeling.config import BalanceConfig
+from labeling.build.balance import balance_zero_yaw, zero_yaw_removal_count
+from labeling.build.config import BalanceConfig
 
 
 @settings(max_examples=200, deadline=None)

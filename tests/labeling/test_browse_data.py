@@ -14,18 +14,18 @@ import pyarrow.parquet as pq
 import pytest
 from typer.testing import CliRunner
 
-from collector.cli import app
-from labeling.browse_data import (
+from dronet_collect.cli import app
+from labeling.browse.sources import (
     DatasetSource,
     RecordingsSource,
     open_source,
     read_overrides,
     write_overrides,
 )
-from labeling.browse_state import FilterField
-from labeling.browse_view import BrowseApp
-from labeling.build import build_dataset
-from labeling.config import BuildConfig, CollisionConfig
+from labeling.browse.state import FilterField
+from labeling.browse.view import BrowseApp
+from labeling.build.config import BuildConfig, CollisionConfig
+from labeling.build.writer import build_dataset
 from labeling.errors import BrowseError
 from schemas.overrides import FrameEdit, Overrides, parse_overrides
 from tests.fixtures.mcap_factory import render_frame, write_acquisition, write_session

@@ -58,7 +58,7 @@ class Server:
 
     def __init__(self, directory: Path) -> None:
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "collector", "browse", str(directory), "--port", "0"],
+            [sys.executable, "-m", "dronet_collect", "browse", str(directory), "--port", "0"],
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             text=True,

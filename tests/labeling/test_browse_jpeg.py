@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import viser
 
-from labeling.browse_view import _show_jpeg
+from labeling.browse.view import _show_jpeg
 
 JPEG = cv2.imencode(".jpg", np.tile(np.arange(324, dtype=np.uint8), (244, 1)))[1].tobytes()
 

@@ -11,9 +11,9 @@ import cv2
 import numpy as np
 import pytest
 
-from labeling.browse_data import MISSING_IMAGE_JPEG, RecordingsSource, open_source
-from labeling.browse_view import BrowseApp
-from labeling.load import load_acquisition
+from labeling.browse.sources import MISSING_IMAGE_JPEG, RecordingsSource, open_source
+from labeling.browse.view import BrowseApp
+from labeling.recordings.load import load_acquisition
 from schemas.overrides import parse_overrides
 from schemas.wire import IMAGE_HEIGHT, IMAGE_WIDTH
 

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given
 from hypothesis import strategies as st
 
-from labeling import browse_state as bs
+from labeling.browse import state as bs
 from schemas.acquisition import Characteristics, Light, Obstacles, PathKind, Scenario
 from schemas.overrides import FrameEdit, Overrides
 

@@ -15,11 +15,11 @@ import polars as pl
 import pytest
 from typer.testing import CliRunner
 
-from collector.cli import app
-from labeling.build import build_dataset
-from labeling.config import BalanceConfig, BuildConfig, parse_config
+from dronet_collect.cli import app
+from formats.jpeg import decode_gray
+from labeling.build.config import BalanceConfig, BuildConfig, parse_config
+from labeling.build.writer import build_dataset
 from labeling.dataset_schema import FRAME_SCHEMA
-from labeling.jpeg import decode_gray
 from schemas import topics
 from schemas.overrides import FrameEdit, Overrides, dump_overrides
 from tests.fixtures.mcap_factory import truncate, write_acquisition, write_session
@@ -105,7 +105,7 @@ def test_augmented_rows_record_params_and_flip_negates_yaw(dataset: Path) -> Non
 
 
 def test_originals_are_stored_as_received(dataset: Path, sessions: Path) -> None:
-    from labeling.load import JpegReader, load_acquisition
+    from labeling.recordings.load import JpegReader, load_acquisition
 
     table = _read(dataset)
     row = table[(table["acquisition_id"] == "acq03") & table["augmentation"].isna()].iloc[0]

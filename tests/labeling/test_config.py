@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from labeling.config import BuildConfig, SplitMethod, YawSource, parse_config
+from labeling.build.config import BuildConfig, SplitMethod, YawSource, parse_config
 from schemas.errors import ConfigError
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "labeling" / "build.example.toml"

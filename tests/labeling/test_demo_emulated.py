@@ -13,7 +13,7 @@ import pyarrow.parquet as pq
 import pytest
 from rich.console import Console
 
-from collector.demo import (
+from dronet_collect.demo import (
     DemoSettings,
     FlightResult,
     collision_agreement,

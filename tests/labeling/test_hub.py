@@ -14,13 +14,13 @@ import pyarrow.parquet as pq
 import pytest
 from huggingface_hub import DatasetCard
 
-from labeling.build import build_dataset, sha256_file
+from formats.jpeg import decode_gray
+from labeling.build.config import BuildConfig, OutputConfig
+from labeling.build.writer import build_dataset, sha256_file
 from labeling.card import content_hash
-from labeling.config import BuildConfig, OutputConfig
 from labeling.dataset_schema import DATA_CARD_FILE, MANIFEST_FILE, frame_schema
 from labeling.hub import COLLISION_NAMES, HF_SPLITS
-from labeling.jpeg import decode_gray
-from labeling.load_dataset import dataset_files
+from labeling.reader import dataset_files
 from tests.fixtures.mcap_factory import write_session
 
 

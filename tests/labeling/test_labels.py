@@ -5,8 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 
-from labeling.config import CollisionConfig, YawConfig, YawSource
-from labeling.labels import BIN_NAMES, collision_labels, label_bins, label_frames, yaw_rate_labels
+from labeling.build.config import CollisionConfig, YawConfig, YawSource
+from labeling.build.labels import (
+    BIN_NAMES,
+    collision_labels,
+    label_bins,
+    label_frames,
+    yaw_rate_labels,
+)
 from schemas.overrides import FrameEdit, Overrides
 
 NAN = np.nan

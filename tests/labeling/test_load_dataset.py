@@ -10,14 +10,14 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from collector.cli import app
-from labeling.augment import centre_crop
-from labeling.build import build_dataset
-from labeling.config import BuildConfig, OutputConfig, parse_config
+from dronet_collect.cli import app
+from formats.jpeg import decode_gray
+from labeling.build.augment import centre_crop
+from labeling.build.config import BuildConfig, OutputConfig, parse_config
+from labeling.build.writer import build_dataset
 from labeling.dataset_schema import PIXELS_COLUMN
 from labeling.errors import DatasetError
-from labeling.jpeg import decode_gray
-from labeling.load_dataset import TrainingBatch, dataset_files, iter_training_batches
+from labeling.reader import TrainingBatch, dataset_files, iter_training_batches
 from tests.fixtures.mcap_factory import write_session
 
 runner = CliRunner()

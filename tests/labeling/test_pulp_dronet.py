@@ -20,10 +20,10 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from collector.cli import app
-from labeling.build import build_dataset
-from labeling.config import BuildConfig
-from labeling.jpeg import decode_gray
+from dronet_collect.cli import app
+from formats.jpeg import decode_gray
+from labeling.build.config import BuildConfig
+from labeling.build.writer import build_dataset
 from tests.fixtures.mcap_factory import write_session
 
 runner = CliRunner()

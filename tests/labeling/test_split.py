@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from labeling.split import DROPPED, SplitFractions, assign_acquisitions, assign_temporal
+from labeling.build.split import DROPPED, SplitFractions, assign_acquisitions, assign_temporal
 
 PAPER = SplitFractions(0.7, 0.1, 0.2)
 

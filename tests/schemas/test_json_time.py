@@ -13,10 +13,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from collector.sync_io import read_recording
-from labeling.build import build_dataset
-from labeling.config import BuildConfig
-from labeling.load import load_acquisition
+from collector.sync.recording_io import read_recording
+from labeling.build.writer import build_dataset
+from labeling.build.config import BuildConfig
+from labeling.recordings.load import load_acquisition
 from schemas import topics
 from schemas.json_time import NS_PER_S, time_json, time_ns, with_ns_times
 from tests.conftest import property_settings
@@ -123,7 +123,7 @@ def _blocks(n: int, *, legacy: bool, legacy_at: int = -1) -> list[bytes]:
 
 @pytest.mark.parametrize("case", ["new", "mixed"])
 def test_the_state_log_reads_time_objects_exactly(case: str) -> None:
-    from labeling.load import _block_table_arrow, _states
+    from labeling.recordings.load import _block_table_arrow, _states
 
     topic = topics.log_block_topic("range")
     path = Path("x.mcap")
@@ -137,7 +137,7 @@ def test_the_state_log_reads_time_objects_exactly(case: str) -> None:
 
 def test_a_malformed_time_is_a_damaged_file() -> None:
     from labeling.errors import DatasetError
-    from labeling.load import _states
+    from labeling.recordings.load import _states
 
     topic = topics.log_block_topic("range")
     bad = [m.replace(b'"nsec":', b'"nsec":1', 1) for m in _blocks(3, legacy=False)]  # >= 1e9

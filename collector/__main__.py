@@ -1,5 +1,0 @@
-"""``python -m collector`` runs the ``dronet-collect`` command."""
-
-from collector.cli import main
-
-main()

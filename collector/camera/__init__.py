@@ -1,0 +1,1 @@
+"""The AI-deck camera link: TCP client, stream decoder and frame validation."""

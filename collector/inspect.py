@@ -1,0 +1,192 @@
+"""Adapter. What an MCAP file holds (``dronet-collect inspect``): any MCAP file, ours or not.
+
+Reads every message once in file order (so it also works on files without a summary), never
+decoding payloads except our own ``/camera/frame`` statuses and ``/collector/log`` levels,
+which are the recording's anomalies.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+from foxglove_schemas_protobuf.Log_pb2 import Log
+from google.protobuf.message import DecodeError
+from mcap.reader import make_reader
+
+from collector.errors import RecordingError
+from collector.mcap_sink import READ_ERRORS
+from schemas.topics import CAMERA_FRAME, COLLECTOR_LOG, SCHEMA_LOG
+
+GAP_FACTOR = 5  # an interval this many median intervals or more is a gap...
+GAP_MIN_NS = 50_000_000  # ...and at least 50 ms
+_WARNING = 3  # foxglove.Log.Level.WARNING
+
+
+@dataclass(frozen=True, slots=True)
+class TopicStats:
+    topic: str
+    schema: str
+    message_encoding: str
+    messages: int
+    first_log_time_ns: int | None
+    last_log_time_ns: int | None
+    rate_hz: float  # messages / span, 0 for fewer than 2 messages
+    median_interval_ms: float | None
+    gaps: int  # intervals >= GAP_FACTOR × median and >= 50 ms
+    longest_gap_ms: float | None
+
+
+@dataclass(frozen=True, slots=True)
+class Inspection:
+    path: str
+    size_bytes: int
+    profile: str
+    library: str
+    duration_s: float
+    messages: int
+    chunks: int | None  # from the summary; None when the file has none
+    has_summary: bool
+    topics: list[TopicStats]
+    metadata: dict[str, dict[str, str]]
+    anomalies: dict[str, int] = field(default_factory=dict)  # frame statuses, log warnings
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), indent=1)
+
+
+def _topic_stats(topic: str, schema: str, encoding: str, times: list[int]) -> TopicStats:
+    if not times:
+        return TopicStats(topic, schema, encoding, 0, None, None, 0.0, None, 0, None)
+    t = np.sort(np.asarray(times, dtype=np.int64))
+    span_ns = int(t[-1] - t[0])
+    rate = (len(t) - 1) / (span_ns / 1e9) if span_ns > 0 else 0.0
+    if len(t) < 3:
+        return TopicStats(
+            topic, schema, encoding, len(t), int(t[0]), int(t[-1]), rate, None, 0, None
+        )
+    dt = np.diff(t)
+    median = float(np.median(dt))
+    big = dt[dt >= max(GAP_FACTOR * median, GAP_MIN_NS)]
+    longest = float(big.max()) / 1e6 if len(big) else None
+    return TopicStats(
+        topic,
+        schema,
+        encoding,
+        len(t),
+        int(t[0]),
+        int(t[-1]),
+        rate,
+        median / 1e6,
+        len(big),
+        longest,
+    )
+
+
+def inspect_stream(stream: IO[bytes], path: str) -> Inspection:
+    size = stream.seek(0, 2)
+    stream.seek(0)
+    try:
+        reader = make_reader(stream)
+        header = reader.get_header()
+        summary = reader.get_summary()
+        times: dict[int, list[int]] = {}
+        channels: dict[int, tuple[str, str, str]] = {}
+        anomalies: Counter[str] = Counter()
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            if channel.id not in channels:
+                name = schema.name if schema is not None else ""
+                channels[channel.id] = (channel.topic, name, channel.message_encoding)
+            times.setdefault(channel.id, []).append(message.log_time)
+            _count_anomaly(channel.topic, channel.message_encoding, schema, message.data, anomalies)
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    except READ_ERRORS as err:
+        raise RecordingError(
+            f"cannot read {path!r} as MCAP: {err}; if it is a crashed recording, "
+            f"salvage it with `dronet-collect recover {path} -o OUT.mcap`"
+        ) from err
+    if summary is not None:  # channels with no messages still show
+        for channel in summary.channels.values():
+            if channel.id not in channels:
+                schema = summary.schemas.get(channel.schema_id)
+                name = schema.name if schema is not None else ""
+                channels[channel.id] = (channel.topic, name, channel.message_encoding)
+    topics = [
+        _topic_stats(topic, schema_name, encoding, times.get(cid, []))
+        for cid, (topic, schema_name, encoding) in sorted(channels.items(), key=lambda c: c[1][0])
+    ]
+    firsts = [s.first_log_time_ns for s in topics if s.first_log_time_ns is not None]
+    lasts = [s.last_log_time_ns for s in topics if s.last_log_time_ns is not None]
+    duration = (max(lasts) - min(firsts)) / 1e9 if firsts else 0.0
+    return Inspection(
+        path=path,
+        size_bytes=size,
+        profile=header.profile,
+        library=header.library,
+        duration_s=duration,
+        messages=sum(s.messages for s in topics),
+        chunks=summary.statistics.chunk_count if summary and summary.statistics else None,
+        has_summary=summary is not None,
+        topics=topics,
+        metadata=metadata,
+        anomalies=dict(sorted(anomalies.items())),
+    )
+
+
+def _count_anomaly(
+    topic: str, encoding: str, schema: Any, data: bytes, anomalies: Counter[str]
+) -> None:
+    if topic == CAMERA_FRAME and encoding == "json":
+        try:
+            status = json.loads(data).get("status", "ok")
+        except (ValueError, AttributeError):
+            anomalies["camera frame: unparsable"] += 1
+            return
+        if status != "ok":
+            anomalies[f"camera frame: {status}"] += 1
+    elif topic == COLLECTOR_LOG and schema is not None and schema.name == SCHEMA_LOG:
+        try:
+            log = Log.FromString(data)
+        except DecodeError:
+            anomalies["collector log: unparsable"] += 1
+            return
+        if log.level >= _WARNING:
+            kind = log.message.split(":", 1)[0]
+            anomalies[f"collector log: {kind}"] += 1
+
+
+def inspect_file(path: Path) -> Inspection:
+    try:
+        with path.open("rb") as stream:
+            return inspect_stream(stream, str(path))
+    except OSError as err:
+        raise RecordingError(f"cannot open {str(path)!r}: {err}") from err
+
+
+def format_inspection(result: Inspection) -> list[str]:
+    """Human-readable lines."""
+    lines = [
+        f"{result.path}: {result.size_bytes / 1e6:.2f} MB, {result.duration_s:.2f} s, "
+        f"{result.messages} messages"
+        + (f" in {result.chunks} chunks" if result.chunks is not None else "")
+        + ("" if result.has_summary else " (no summary: unfinished or damaged file)"),
+        f"library: {result.library or '-'}  profile: {result.profile or '-'}",
+        "topics:",
+    ]
+    for s in result.topics:
+        gaps = f", {s.gaps} gaps (longest {s.longest_gap_ms:.0f} ms)" if s.gaps else ""
+        lines.append(
+            f"  {s.topic}  [{s.schema or '-'}, {s.message_encoding}]  {s.messages} msgs, "
+            f"{s.rate_hz:.1f} Hz{gaps}"
+        )
+    lines.append("anomalies:" + ("" if result.anomalies else " none"))
+    lines += [f"  {kind}: {n}" for kind, n in result.anomalies.items()]
+    lines.append("metadata:" + ("" if result.metadata else " none"))
+    for name, record in result.metadata.items():
+        lines.append(f"  {name}:")
+        lines += [f"    {key} = {value}" for key, value in record.items()]
+    return lines

@@ -1,0 +1,33 @@
+"""Facade of the sync stage: the GPIO-tick clock model and the frame-to-state matcher.
+
+``synchronise`` (a whole recording) and ``SyncEngine`` (online, in the recorder) give identical
+matches; the data types live in :mod:`collector.sync.model`.
+"""
+
+from collector.sync.engine import SyncEngine, SyncResult, synchronise
+from collector.sync.model import (
+    CTRL_YAW_VAR,
+    POSE_VARS,
+    RANGE_VAR,
+    STATUS_VAR,
+    YAW_CMD_VAR,
+    FrameTable,
+    StateTable,
+    SyncConfig,
+    SyncSummary,
+)
+
+__all__ = [
+    "CTRL_YAW_VAR",
+    "POSE_VARS",
+    "RANGE_VAR",
+    "STATUS_VAR",
+    "YAW_CMD_VAR",
+    "FrameTable",
+    "StateTable",
+    "SyncConfig",
+    "SyncEngine",
+    "SyncResult",
+    "SyncSummary",
+    "synchronise",
+]

@@ -1,0 +1,101 @@
+"""Adapter. ``dronet-collect resync``: recompute a recording's ``/sync/match`` into a new file."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.progress import Progress
+
+from collector.errors import SyncError
+from collector.sync import RANGE_VAR, SyncConfig, synchronise
+from collector.sync.quality import (
+    format_sync_quality,
+    implausible_epochs,
+    measured_time_scale,
+    sync_quality,
+    time_scale_problem,
+)
+from collector.sync.recording_io import config_for, read_recording, write_resynced
+
+app = typer.Typer()
+
+
+def default_out(path: Path) -> Path:
+    """``flight.mcap`` → ``flight.resync.mcap`` beside it."""
+    return path.with_name(f"{path.stem}.resync{path.suffix}")
+
+
+@app.command("resync")
+def resync_command(
+    file: Annotated[
+        Path, typer.Argument(exists=True, dir_okay=False, help="A recording (NAME.mcap).")
+    ],
+    out: Annotated[
+        Path | None,
+        typer.Option("-o", "--out", help="The new file (default: NAME.resync.mcap beside it)."),
+    ] = None,
+    latency_ms: Annotated[
+        float | None,
+        typer.Option(help="Image latency of a calibrated drone; default: estimated."),
+    ] = None,
+    max_gap_ms: Annotated[
+        float, typer.Option(help="Frames with no state this close are unmatched.")
+    ] = 30.0,
+    image_motion: Annotated[
+        bool,
+        typer.Option(
+            help="Decode the JPEGs to estimate the latency from image motion; "
+            "--no-image-motion reproduces a recorder that did not pass images to its matcher."
+        ),
+    ] = True,
+    time_scale: Annotated[
+        float | None,
+        typer.Option(help="Emulator --time-scale (default: from the emulator metadata, else 1)."),
+    ] = None,
+) -> None:
+    """Match every frame to the state stream again and write the recording with the new
+    /sync/match channel and sync metadata (the source file is not touched)."""
+    target = out or default_out(file)
+    if target.resolve() == file.resolve():
+        raise SyncError(f"--out {str(target)!r} is the input; choose another file")
+    if max_gap_ms <= 0 or (latency_ms is not None and latency_ms < 0):
+        raise SyncError(f"--max-gap-ms {max_gap_ms!r} must be > 0 and --latency-ms >= 0")
+    with Progress(transient=True) as progress:
+        task = progress.add_task("reading", total=None)
+        recording = read_recording(
+            file, lambda n: progress.advance(task, n), image_motion=image_motion
+        )
+        base = SyncConfig(
+            max_gap_ns=round(max_gap_ms * 1e6),
+            latency_ns=None if latency_ms is None else round(latency_ms * 1e6),
+        )
+        if time_scale is not None:
+            if time_scale <= 0:
+                raise SyncError(f"--time-scale {time_scale!r} must be > 0")
+            base = replace(base, time_scale=time_scale)
+        config = config_for(recording, base)
+        progress.update(task, description="matching")
+        result = synchronise(recording.frames, recording.states, config)
+        problem = implausible_epochs(
+            result.summary.state_epochs, result.summary.camera_epochs, recording.duration_ns()
+        )
+        if problem is not None:
+            raise SyncError(
+                f"{str(file)!r}: {problem}; the ticks are corrupt: pass the original recording"
+            )
+        primary = next((t for t in recording.states if RANGE_VAR in t.values), None)
+        if primary is not None:
+            measured = measured_time_scale(
+                primary.tick_raw, primary.host_ns, config.nominal_tick_ns
+            )
+            problem = time_scale_problem(measured, config.time_scale)
+            if problem is not None:
+                raise SyncError(f"{str(file)!r}: {problem}")
+        progress.update(task, description="writing")
+        metadata = result.summary.to_metadata()
+        write_resynced(file, target, result.matches, metadata)
+    typer.echo(f"wrote {target}")
+    typer.echo("\n".join(format_sync_quality(sync_quality(result.matches, metadata))))

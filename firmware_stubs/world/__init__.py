@@ -1,0 +1,1 @@
+"""The emulated world: floor plans, scenarios, the flight, the drone's sensors (camera, ToF)."""

@@ -1,0 +1,1 @@
+"""The dataset build: config, labels, balance, augment, split, plan, the Parquet writer."""
