@@ -25,8 +25,9 @@ from typing import Any
 
 import firmware_stubs.gap8
 from firmware_stubs.cli import app
+from firmware_stubs.config import EmulatorConfig
 from firmware_stubs.jpeg import encode_gap8
-from firmware_stubs.server import Emulator, EmulatorConfig
+from firmware_stubs.server import Emulator
 from firmware_stubs.world.camera import Camera, Capture
 from firmware_stubs.world.tof import TOF_PERIOD_NS
 

@@ -27,8 +27,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from labeling.build.config import BuildConfig  # noqa: E402
-from labeling.build.writer import build_dataset  # noqa: E402
-from labeling.recordings.load import iter_jpegs, load_acquisition  # noqa: E402
+from labeling.build.pipeline import build_dataset  # noqa: E402
+from labeling.recordings.jpegs import iter_jpegs  # noqa: E402
+from labeling.recordings.load import load_acquisition  # noqa: E402
 from tests.fixtures.mcap_factory import write_session  # noqa: E402
 
 N_ACQUISITIONS = 8

@@ -48,8 +48,9 @@ import numpy as np
 from _flights import CACHE, DRONET, write_result
 
 from labeling.build.config import BuildConfig
-from labeling.build.writer import build_dataset
-from labeling.recordings.load import iter_jpegs, load_acquisition
+from labeling.build.pipeline import build_dataset
+from labeling.recordings.jpegs import iter_jpegs
+from labeling.recordings.load import load_acquisition
 
 N_ACQUISITIONS = 301
 N_SEEDS = 9

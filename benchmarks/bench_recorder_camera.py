@@ -25,11 +25,11 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+import collector.camera.frame as camera_frame
 import collector.camera.stream as camera_stream
 from collector.camera.check import _scan_entropy_py
 from collector.sync.exposure import linear_mean
-from collector.sync.image_motion import profile_shift_px
-from collector.sync.recording_io import ImageMotion
+from collector.sync.image_motion import ImageMotion, profile_shift_px
 from firmware_stubs.faults import Faults
 from firmware_stubs.jpeg import encode_gap8
 from firmware_stubs.world.drone import Drone
@@ -66,7 +66,7 @@ def _decode_ms(reads: list[bytes], validate: Callable[[bytes, int, int], bool]) 
     for k, data in enumerate(reads):
         frames += decoder.feed(data, k)
     cpu = time.process_time() - t0
-    assert all(f.status is camera_stream.FrameStatus.OK for f in frames), decoder.counters
+    assert all(f.status is camera_frame.FrameStatus.OK for f in frames), decoder.counters
     return cpu / len(frames) * 1e3
 
 
@@ -103,7 +103,7 @@ def main() -> None:
         )
     )
     reads = [stream[i : i + 65536] for i in range(0, len(stream), 65536)]
-    ours_decode = _decode_ms(reads, camera_stream.jpeg_decodes)
+    ours_decode = _decode_ms(reads, camera_frame.jpeg_decodes)
     names = camera_stream.__dict__  # the decoder with session 2's walk: the Python one
     walk_c, names["scan_entropy"] = names["scan_entropy"], _scan_entropy_py
     try:

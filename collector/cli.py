@@ -56,7 +56,8 @@ def record_command(
     ] = 10.0,
 ) -> None:
     """Record one acquisition from the drone (or `emulate`) into OUT/NAME.mcap."""
-    from collector.recorder import RecordConfig, record  # cflib, mcap: only when recording
+    from collector.recorder import record
+    from collector.session import RecordConfig  # cflib, mcap: only when recording
     from collector.sync.online import recorder_matcher
 
     now = dt.datetime.now(dt.UTC)

@@ -21,7 +21,7 @@ from foxglove_schemas_protobuf.Quaternion_pb2 import Quaternion
 from foxglove_schemas_protobuf.Vector3_pb2 import Vector3
 from google.protobuf.timestamp_pb2 import Timestamp
 
-from collector.camera.stream import DecodedFrame
+from collector.camera.frame import DecodedFrame
 from collector.matching import StateSample
 from schemas.json_time import time_json
 from schemas.topics import FRAME_CAMERA, FRAME_DRONE, FRAME_WORLD

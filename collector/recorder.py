@@ -15,93 +15,30 @@ import queue
 import signal
 import threading
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
-from pathlib import Path
 from types import FrameType
 
-from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
-from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
-from foxglove_schemas_protobuf.Log_pb2 import Log
 from rich.console import Console
 from rich.live import Live
 from rich.text import Text
 
-from collector import __version__, messages
+from collector import __version__
 from collector.camera.client import CameraClient
-from collector.camera.stream import DecodedFrame, DecoderCounters, FrameStatus
+from collector.camera.frame import DecoderCounters
 from collector.errors import RecordingError
-from collector.matching import FrameEvent, MatchMessage, OnlineMatcher, StateSample
-from collector.mcap_sink import DEFAULT_FLUSH_INTERVAL_NS, PART_SUFFIX, McapSink, PartFile
-from collector.messages import LogLevel, tick_time_ns
-from collector.radio import RadioClient, RadioSample
-from collector.sync.model import RANGE_VAR
-from collector.sync.quality import TickRateMeter, time_scale_problem
-from collector.sync.ticks import TickUnwrapper
-from schemas import topics
-from schemas.json_schemas import (
-    CAMERA_FRAME_FILE,
-    SYNC_MATCH_FILE,
-    load_schema,
-    log_block_json_schema,
+from collector.matching import OnlineMatcher
+from collector.mcap_sink import PART_SUFFIX, McapSink, PartFile
+from collector.radio import RadioClient
+from collector.session import (
+    CAMERA_PROTOCOL,
+    LogEvent,
+    RecordConfig,
+    RecordingSession,
+    RecordResult,
+    _Event,
 )
-from schemas.wire import LOG_BLOCKS, TICK_PERIOD_NS, LogBlockSpec
-
-POSE_VARIABLES = ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "stateEstimate.yaw")
-CAMERA_PROTOCOL = "pulp-dronet frame streamer over TCP (NINA order A/B detected per frame)"
-_LEVELS = {"info": LogLevel.INFO, "warning": LogLevel.WARNING, "error": LogLevel.ERROR}
-
-
-@dataclass(frozen=True, slots=True)
-class RecordConfig:
-    radio_uri: str
-    camera_uri: str
-    out_dir: Path
-    name: str  # file stem = acquisition_id
-    duration_s: float | None = None  # None: until SIGINT/SIGTERM
-    connect_timeout_s: float = 10.0  # per client, for the first connection
-    stall_timeout_s: float = 2.0  # no data this long = link lost, reconnect
-    metadata: Mapping[str, Mapping[str, str]] = field(default_factory=dict)  # name -> record
-    blocks: tuple[LogBlockSpec, ...] = LOG_BLOCKS
-    flush_interval_ns: int = DEFAULT_FLUSH_INTERVAL_NS  # chunk age bound = crash loss bound
-
-    @property
-    def path(self) -> Path:
-        return self.out_dir / f"{self.name}.mcap"
-
-
-@dataclass(frozen=True, slots=True)
-class RecordResult:
-    path: Path
-    seconds: float
-    frames: int  # /camera/frame messages (every frame, any status)
-    images: int  # /camera/image messages (frames that decode)
-    samples: int  # log-block messages, all blocks
-    matches: int
-    camera: DecoderCounters
-    radio_losses: int
-    camera_losses: int
-
-    def summary_line(self) -> str:
-        c = self.camera
-        return (
-            f"wrote {self.path} ({self.seconds:.1f} s): {self.images} images, {self.frames} "
-            f"frames, {self.samples} log samples, {self.matches} matches; anomalies "
-            f"{c.anomalies} (truncated {c.truncated}, undecodable {c.undecodable}, phantom SOI "
-            f"{c.phantom_soi}, duplicate tick {c.duplicate_tick}, gaps {c.gaps}); link losses "
-            f"radio {self.radio_losses}, camera {self.camera_losses}"
-        )
-
-
-@dataclass(frozen=True, slots=True)
-class LogEvent:
-    level: str
-    text: str
-    host_ns: int
-
-
-_Event = RadioSample | DecodedFrame | LogEvent
+from schemas import topics
 
 
 @contextmanager
@@ -120,179 +57,6 @@ def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
     finally:
         for sig, old in previous.items():
             signal.signal(sig, old)
-
-
-class RecordingSession:
-    """The writing side of one recording (runs on the calling thread only)."""
-
-    def __init__(
-        self,
-        sink: McapSink,
-        config: RecordConfig,
-        matcher: OnlineMatcher | None,
-        camera_counters: Callable[[], DecoderCounters],
-    ) -> None:
-        self.sink = sink
-        self.camera_counters = camera_counters
-        self.config = config
-        self.matcher = matcher
-        self.unwrapper = TickUnwrapper()
-        # the matcher's time scale against the log's tick rate (checked once, after ~10 s)
-        self.rate_block = next((b.name for b in config.blocks if RANGE_VAR in b.variables), None)
-        self.rate = TickRateMeter()
-        self.rate_checked = False
-        self.frames = self.images = self.samples = self.matches = 0
-        self.camera_epoch = 0
-        self.last_counters = DecoderCounters()
-        sink.add_protobuf_channel(topics.CAMERA_IMAGE, CompressedImage)
-        sink.add_json_channel(
-            topics.CAMERA_FRAME, topics.SCHEMA_CAMERA_FRAME, load_schema(CAMERA_FRAME_FILE)
-        )
-        for spec in config.blocks:
-            sink.add_json_channel(
-                topics.log_block_topic(spec.name),
-                topics.log_block_schema(spec.name),
-                log_block_json_schema(spec),
-            )
-        sink.add_protobuf_channel(topics.STM32_POSE, FrameTransform)
-        sink.add_json_channel(
-            topics.SYNC_MATCH, topics.SCHEMA_SYNC_MATCH, load_schema(SYNC_MATCH_FILE)
-        )
-        sink.add_protobuf_channel(topics.COLLECTOR_LOG, Log)
-
-    def handle(self, event: _Event) -> None:
-        if isinstance(event, RadioSample):
-            self._sample(event)
-        elif isinstance(event, DecodedFrame):
-            self._frame(event)
-        else:
-            self.log(event.level, event.text, event.host_ns)
-
-    def log(self, level: str, text: str, host_ns: int | None = None) -> None:
-        t_ns = time.time_ns() if host_ns is None else host_ns
-        data = messages.collector_log(t_ns, _LEVELS[level], text)
-        self.sink.write(topics.COLLECTOR_LOG, data, log_time_ns=t_ns, publish_time_ns=t_ns)
-
-    def _sample(self, raw: RadioSample) -> None:
-        epoch_before = self.unwrapper.epoch
-        unwrapped = self.unwrapper.unwrap(raw.tick_raw)
-        if unwrapped.epoch != epoch_before:
-            self.log(
-                "warning",
-                f"epoch: STM32 tick went back to {raw.tick_raw} (reboot), epoch {unwrapped.epoch}",
-                raw.host_receive_ns,
-            )
-        if raw.block == self.rate_block and not self.rate_checked:
-            self._check_tick_rate(raw.tick_raw, raw.host_receive_ns)
-        sample = StateSample(
-            raw.block,
-            unwrapped.tick,
-            raw.tick_raw,
-            unwrapped.epoch,
-            raw.host_receive_ns,
-            raw.values,
-        )
-        t_dev = tick_time_ns(sample.tick)
-        self.sink.write(
-            topics.log_block_topic(sample.block),
-            messages.log_block(sample),
-            log_time_ns=sample.host_receive_ns,
-            publish_time_ns=t_dev,
-        )
-        self.samples += 1
-        if all(name in sample.values for name in POSE_VARIABLES):
-            x, y, z, yaw = (float(sample.values[name]) for name in POSE_VARIABLES)
-            pose = messages.pose_transform(sample.host_receive_ns, x, y, z, yaw)
-            self.sink.write(
-                topics.STM32_POSE, pose, log_time_ns=sample.host_receive_ns, publish_time_ns=t_dev
-            )
-        if self.matcher is not None:
-            self.write_matches(self.matcher.add_state(sample))
-
-    def _check_tick_rate(self, tick_raw: int, host_ns: int) -> None:
-        """Warn once when the ticks run at another time scale than the matcher's (an emulator
-        at --time-scale K recorded without ``--meta emulator.time_scale=K``: the clock lines
-        are refused as implausible and a third of the frames go unmatched, segment by segment)."""
-        self.rate.push(tick_raw, host_ns)
-        if self.rate.ticks < 640:
-            return
-        self.rate_checked = True
-        raw = self.config.metadata.get(topics.META_EMULATOR, {}).get("time_scale", "1")
-        try:
-            configured = float(raw)
-        except ValueError:
-            return
-        if not configured > 0:
-            return
-        problem = time_scale_problem(self.rate.scale(TICK_PERIOD_NS), configured)
-        if problem is not None:
-            self.log("warning", f"sync: {problem}; then `dronet-collect resync`", host_ns)
-
-    def _frame(self, frame: DecodedFrame) -> None:
-        t_host = frame.host_receive_ns
-        t_dev = tick_time_ns(frame.tick)
-        self.sink.write(
-            topics.CAMERA_FRAME,
-            messages.camera_frame(frame),
-            log_time_ns=t_host,
-            publish_time_ns=t_dev,
-            sequence=frame.seq,
-        )
-        self.frames += 1
-        wrote_image = bool(frame.jpeg) and frame.status not in (
-            FrameStatus.UNDECODABLE,
-            FrameStatus.TRUNCATED,
-        )
-        if wrote_image:
-            self.sink.write(
-                topics.CAMERA_IMAGE,
-                messages.compressed_image(frame.jpeg, t_host),
-                log_time_ns=t_host,
-                publish_time_ns=t_dev,
-                sequence=frame.seq,
-            )
-            self.images += 1
-        self._frame_anomalies(frame)
-        if self.matcher is not None:
-            jpeg = frame.jpeg if wrote_image else b""
-            event = FrameEvent(
-                frame.seq,
-                frame.tick,
-                frame.epoch,
-                t_host,
-                frame.status.value,
-                jpeg,
-                frame.host_first_byte_ns,
-            )
-            self.write_matches(self.matcher.add_frame(event))
-
-    def _frame_anomalies(self, frame: DecodedFrame) -> None:
-        if frame.status is not FrameStatus.OK:
-            self.log(
-                "warning",
-                f"anomaly: frame {frame.seq} {frame.status.value} (tick {frame.tick})",
-                frame.host_receive_ns,
-            )
-        if frame.epoch != self.camera_epoch:
-            self.camera_epoch = frame.epoch
-            self.log("warning", f"epoch: GAP8 tick went back (reboot), camera epoch {frame.epoch}")
-        counters = self.camera_counters()
-        before, self.last_counters = self.last_counters, counters
-        if counters.phantom_soi > before.phantom_soi:
-            self.log("warning", f"anomaly: phantom SOI in the trailer before frame {frame.seq}")
-        if counters.gaps > before.gaps:
-            missing = counters.missing_frames - before.missing_frames
-            self.log("warning", f"gap: about {missing} frames missing before frame {frame.seq}")
-
-    def write_matches(self, found: Sequence[MatchMessage]) -> None:
-        for match in found:
-            self.sink.write(
-                topics.SYNC_MATCH,
-                messages.to_json(match.body),
-                log_time_ns=match.log_time_ns,
-                publish_time_ns=match.publish_time_ns,
-            )
-            self.matches += 1
 
 
 class _Progress:

@@ -40,7 +40,8 @@ from dronet_collect.flights import (
 )
 from firmware_stubs.world.scenarios import SCENARIOS
 from labeling.build.config import BuildConfig
-from labeling.build.writer import BuildOutcome, build_dataset
+from labeling.build.outcome import BuildOutcome
+from labeling.build.pipeline import build_dataset
 from labeling.export.pulp_dronet import export_pulp_dronet
 from labeling.recordings.load import load_acquisition
 from labeling.summary import print_build_summary

@@ -81,7 +81,8 @@ def emulate(
         for name, default, text in describe_faults():
             typer.echo(f"{name:18s} default {default:8s} {text}")
         return
-    from firmware_stubs.server import Emulator, EmulatorConfig  # cv2, pyarrow: when emulating
+    from firmware_stubs.config import EmulatorConfig
+    from firmware_stubs.server import Emulator  # cv2, pyarrow: when emulating
 
     config = EmulatorConfig(
         scenario=scenario,

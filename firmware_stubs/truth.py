@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import pyarrow as pa
@@ -28,6 +29,15 @@ import pyarrow.parquet as pq
 
 from firmware_stubs.errors import EmulatorError
 from schemas.wire import LOG_TOC, LogType
+
+
+@dataclass(slots=True)
+class Truth:
+    """What was sent, for frames.parquet and samples.parquet."""
+
+    frames: list[dict[str, object]] = field(default_factory=list)
+    samples: list[dict[str, object]] = field(default_factory=list)
+
 
 FRAME_SCHEMA = pa.schema(
     [

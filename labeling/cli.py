@@ -61,7 +61,7 @@ def build(
     a data card. The dataset appears atomically: on any error nothing is left at --out."""
     from dataclasses import replace
 
-    from labeling.build.writer import build_dataset
+    from labeling.build.pipeline import build_dataset
     from labeling.summary import print_build_summary
 
     build_config = load_config(config, seed)

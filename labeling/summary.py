@@ -11,7 +11,7 @@ from labeling.build.split import SPLITS
 from labeling.dataset_schema import DATA_CARD_FILE
 
 if TYPE_CHECKING:
-    from labeling.build.writer import BuildOutcome
+    from labeling.build.outcome import BuildOutcome
 
 
 def print_build_summary(outcome: BuildOutcome, console: Console | None = None) -> None:

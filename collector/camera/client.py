@@ -24,7 +24,8 @@ import time
 from collections.abc import Callable
 from urllib.parse import urlsplit
 
-from collector.camera.stream import DecodedFrame, DecoderCounters, StreamDecoder
+from collector.camera.frame import DecodedFrame, DecoderCounters
+from collector.camera.stream import StreamDecoder
 from collector.errors import RecordingError
 
 RECV_BYTES = 65536

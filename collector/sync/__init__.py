@@ -4,7 +4,7 @@
 matches; the data types live in :mod:`collector.sync.model`.
 """
 
-from collector.sync.engine import SyncEngine, SyncResult, synchronise
+from collector.sync.engine import SyncEngine
 from collector.sync.model import (
     CTRL_YAW_VAR,
     POSE_VARS,
@@ -16,6 +16,7 @@ from collector.sync.model import (
     SyncConfig,
     SyncSummary,
 )
+from collector.sync.offline import SyncResult, synchronise
 
 __all__ = [
     "CTRL_YAW_VAR",

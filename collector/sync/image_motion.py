@@ -9,9 +9,13 @@ correlation with a parabolic sub-pixel peak.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+
+from collector.sync.exposure import linear_mean
 
 F64 = NDArray[np.float64]
 
@@ -72,3 +76,54 @@ def profile_shifts_px(profiles: list[F64]) -> F64:
     for i in range(1, len(profiles)):
         out[i] = profile_shift_px(profiles[i - 1], profiles[i])
     return out
+
+
+class ImageMotion:
+    """Per decoded frame: horizontal shift against the previous decodable one (px) and the
+    mean linear intensity (the auto exposure's input; NaN when the JPEG does not decode).
+
+    ~0.5 ms CPU per 324×244 frame, was ~1 ms (the decode ~0.17 ms of it): the column profile
+    is computed in 8 bits and float32 by OpenCV, the mean from OpenCV's histogram. Decoding at
+    reduced size (libjpeg's DCT scaling) would save little more: the Huffman decoding, which
+    every scale needs, dominates (CPU: full 0.17 ms, IMREAD_REDUCED_GRAYSCALE_2 0.15, _4 0.12).
+    """
+
+    def __init__(self) -> None:
+        self._previous: F64 | None = None
+        self.mean_linear = math.nan  # of the frame last given to ``shift_px``
+
+    def shift_px(self, jpeg: bytes) -> float:
+        gray = _decode(jpeg)
+        self.mean_linear = math.nan if gray is None else _mean_linear(gray)
+        profile = None if gray is None else column_profile(gray)
+        if profile is not None and not profile.size:
+            profile = None
+        previous, self._previous = self._previous, profile
+        if profile is None or previous is None:
+            return math.nan
+        return profile_shift_px(previous, profile)
+
+
+# linear_mean of each grey level: its table, taken from it (one definition of the curve)
+_LUT = np.asarray([linear_mean(np.full((1, 1), v, dtype=np.uint8)) for v in range(256)])
+
+
+def _mean_linear(gray: NDArray[np.uint8]) -> float:
+    """:func:`~collector.sync.exposure.linear_mean` through OpenCV's histogram (~0.1 ms for
+    324×244 against ~0.35 ms for numpy's ``bincount``; the same counts, the same table)."""
+    if gray.size == 0:
+        return math.nan
+    counts = cv2.calcHist([gray], [0], None, [256], [0, 256]).ravel().astype(np.float64)
+    return float(counts @ _LUT) / gray.size
+
+
+def _decode(jpeg: bytes) -> NDArray[np.uint8] | None:
+    if not jpeg:
+        return None
+    try:
+        gray = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
+    except cv2.error:  # e.g. a header declaring more pixels than OpenCV allows
+        return None
+    if gray is None:
+        return None
+    return np.asarray(gray, dtype=np.uint8)

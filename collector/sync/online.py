@@ -14,8 +14,8 @@ from collections.abc import Mapping, Sequence
 from collector.errors import SyncError
 from collector.matching import FrameEvent, MatchMessage, StateSample
 from collector.sync import SyncConfig, SyncEngine
+from collector.sync.image_motion import ImageMotion
 from collector.sync.match import SyncMatch
-from collector.sync.recording_io import ImageMotion
 from schemas.topics import META_EMULATOR
 from schemas.wire import LogBlockSpec
 

@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
 
-import cv2
 import numpy as np
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from google.protobuf.message import DecodeError
@@ -28,8 +27,7 @@ from numpy.typing import NDArray
 from collector.errors import RecordingError, SyncError
 from collector.mcap_sink import READ_ERRORS, write_atomically
 from collector.sync import FrameTable, StateTable, SyncConfig
-from collector.sync.exposure import linear_mean
-from collector.sync.image_motion import column_profile, profile_shift_px
+from collector.sync.image_motion import ImageMotion
 from collector.sync.match import SyncMatch
 from schemas import topics
 from schemas.json_schemas import SYNC_MATCH_FILE, load_schema
@@ -37,57 +35,6 @@ from schemas.json_time import with_ns_times
 from schemas.wire import LOG_BLOCKS, LogBlockSpec
 
 F64 = NDArray[np.float64]
-
-
-class ImageMotion:
-    """Per decoded frame: horizontal shift against the previous decodable one (px) and the
-    mean linear intensity (the auto exposure's input; NaN when the JPEG does not decode).
-
-    ~0.5 ms CPU per 324×244 frame, was ~1 ms (the decode ~0.17 ms of it): the column profile
-    is computed in 8 bits and float32 by OpenCV, the mean from OpenCV's histogram. Decoding at
-    reduced size (libjpeg's DCT scaling) would save little more: the Huffman decoding, which
-    every scale needs, dominates (CPU: full 0.17 ms, IMREAD_REDUCED_GRAYSCALE_2 0.15, _4 0.12).
-    """
-
-    def __init__(self) -> None:
-        self._previous: F64 | None = None
-        self.mean_linear = math.nan  # of the frame last given to ``shift_px``
-
-    def shift_px(self, jpeg: bytes) -> float:
-        gray = _decode(jpeg)
-        self.mean_linear = math.nan if gray is None else _mean_linear(gray)
-        profile = None if gray is None else column_profile(gray)
-        if profile is not None and not profile.size:
-            profile = None
-        previous, self._previous = self._previous, profile
-        if profile is None or previous is None:
-            return math.nan
-        return profile_shift_px(previous, profile)
-
-
-# linear_mean of each grey level: its table, taken from it (one definition of the curve)
-_LUT = np.asarray([linear_mean(np.full((1, 1), v, dtype=np.uint8)) for v in range(256)])
-
-
-def _mean_linear(gray: NDArray[np.uint8]) -> float:
-    """:func:`~collector.sync.exposure.linear_mean` through OpenCV's histogram (~0.1 ms for
-    324×244 against ~0.35 ms for numpy's ``bincount``; the same counts, the same table)."""
-    if gray.size == 0:
-        return math.nan
-    counts = cv2.calcHist([gray], [0], None, [256], [0, 256]).ravel().astype(np.float64)
-    return float(counts @ _LUT) / gray.size
-
-
-def _decode(jpeg: bytes) -> NDArray[np.uint8] | None:
-    if not jpeg:
-        return None
-    try:
-        gray = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
-    except cv2.error:  # e.g. a header declaring more pixels than OpenCV allows
-        return None
-    if gray is None:
-        return None
-    return np.asarray(gray, dtype=np.uint8)
 
 
 @dataclass(frozen=True, slots=True)

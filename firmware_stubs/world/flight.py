@@ -21,13 +21,8 @@ from enum import IntEnum
 
 import numpy as np
 
-from firmware_stubs.world.scenarios import (
-    FloorPlan,
-    PlannedObstacle,
-    arc_lengths,
-    resample,
-    vertex_normals,
-)
+from firmware_stubs.world.paths import arc_lengths, resample, vertex_normals
+from firmware_stubs.world.scenarios import FloorPlan, PlannedObstacle
 from firmware_stubs.world.world import FloatArray, SurfaceKind, cast_rays, clearance_m
 from schemas.acquisition import Behaviour
 from schemas.wire import YAW_RATE_FULL_STICK_DPS

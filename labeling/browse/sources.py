@@ -10,8 +10,6 @@ replaced atomically (temp file + ``os.replace``) so a crash never leaves half a 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Protocol
@@ -27,19 +25,14 @@ from labeling.browse.state import SequenceInfo, SequenceTrack
 from labeling.browse.state import timeline as bs_timeline
 from labeling.build.config import BuildConfig
 from labeling.build.labels import YAW_SOURCE_COLUMNS, collision_labels, yaw_rate_labels
-from labeling.build.writer import make_progress
+from labeling.build.pipeline import make_progress
 from labeling.dataset_schema import jpeg_column
 from labeling.errors import BrowseError, DatasetError
-from labeling.recordings.load import (
-    Acquisition,
-    find_recordings,
-    iter_jpegs,
-    load_acquisition,
-    overrides_path,
-)
+from labeling.recordings.jpegs import iter_jpegs
+from labeling.recordings.load import Acquisition, find_recordings, load_acquisition, overrides_path
 from schemas.acquisition import Characteristics
 from schemas.errors import ConfigError
-from schemas.overrides import OVERRIDES_SUFFIX, Overrides, dump_overrides, parse_overrides
+from schemas.overrides import OVERRIDES_SUFFIX
 from schemas.wire import IMAGE_HEIGHT, IMAGE_WIDTH
 
 MCAP_SUFFIX = ".mcap"
@@ -74,46 +67,6 @@ class SequenceSource(Protocol):
 
 
 # ---------------------------------------------------------------------------- overrides
-
-
-def read_overrides(path: Path | None, acquisition_id: str) -> Overrides:
-    """The sidecar's edits, or no edits when there is no sidecar yet."""
-    if path is None or not path.exists():
-        return Overrides(acquisition_id)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as err:
-        raise BrowseError(f"cannot read overrides {str(path)!r}: {err}; check permissions") from err
-    try:
-        overrides = parse_overrides(text, source=str(path))
-    except ConfigError as err:
-        raise BrowseError(f"{err}; fix or remove the file") from err
-    if overrides.acquisition_id != acquisition_id:
-        raise BrowseError(
-            f"overrides {str(path)!r} are for {overrides.acquisition_id!r}, not "
-            f"{acquisition_id!r}; rename or remove the file"
-        )
-    return overrides
-
-
-def write_overrides(path: Path, overrides: Overrides) -> None:
-    """Replace the sidecar atomically: a reader sees the old file or the new one, never half."""
-    text = dump_overrides(overrides)
-    try:
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as tmp:
-                tmp.write(text)
-                tmp.flush()
-                os.fsync(tmp.fileno())
-            Path(tmp_name).replace(path)
-        except BaseException:
-            Path(tmp_name).unlink(missing_ok=True)
-            raise
-    except OSError as err:
-        raise BrowseError(
-            f"cannot save overrides {str(path)!r}: {err}; check the directory is writable"
-        ) from err
 
 
 # ---------------------------------------------------------------------------- recordings

@@ -15,13 +15,8 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
-import multiprocessing
-import threading
-from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import Future, ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import cv2
 import numpy as np
@@ -29,15 +24,14 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
-from rich.console import Console
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from formats.atomic import atomic_directory
+from formats.hashing import sha256_file
 from formats.jpeg import decode_gray, encode_jpeg, jpeg_dimensions
 from labeling.build.augment import augment_image, augment_yaw_rate, centre_crop, draw_params
 from labeling.build.config import BuildConfig
-from labeling.build.labels import LabelReport, label_bins, label_frames
-from labeling.build.plan import STREAM_AUGMENT, PlanReport, plan_dataset, stream_rng
+from labeling.build.labels import label_bins, label_frames
+from labeling.build.outcome import LabelledAcquisition, WrittenAcquisition
+from labeling.build.plan import STREAM_AUGMENT, stream_rng
 from labeling.build.split import SPLITS
 from labeling.dataset_schema import (
     DATA_DIR,
@@ -50,7 +44,8 @@ from labeling.dataset_schema import (
     frame_schema,
 )
 from labeling.errors import DatasetError
-from labeling.recordings.load import find_recordings, iter_jpegs, load_acquisition
+from labeling.recordings.jpegs import iter_jpegs
+from labeling.recordings.load import load_acquisition
 from schemas.acquisition import Characteristics
 
 MAX_JPEG_SIDE_PX = 4096  # the GAP8 sends 324 x 244; the dataset's width/height are int16
@@ -79,65 +74,6 @@ def _column_paths(schema: pa.Schema) -> list[str]:
         for field in schema
         for child in (field.type if pa.types.is_struct(field.type) else [field])
     ]
-
-
-_R = TypeVar("_R")
-
-
-@dataclass(frozen=True, slots=True)
-class LabelledAcquisition:
-    """Phase 1 result for one recording (no images)."""
-
-    acquisition_id: str
-    path: Path
-    sha256: str
-    size_bytes: int
-    characteristics: Characteristics
-    emulated: bool
-    frames: pd.DataFrame  # labeling.recordings.load.FRAME_COLUMNS + labels
-    report: LabelReport
-    files: dict[str, str]  # dataset-relative path -> sha256 of the files written (state log)
-
-
-@dataclass(frozen=True, slots=True)
-class WrittenAcquisition:
-    """Phase 2 result: the labels of every row written (for counts, histogram, baselines)."""
-
-    acquisition_id: str
-    rows: pd.DataFrame  # split, yaw_rate, collision, label_bin, augmented
-    n_missing_image: int  # kept frames whose /camera/image was absent or undecodable
-    files: dict[str, str]  # dataset-relative path -> sha256 of the Parquet files written
-
-
-@dataclass(frozen=True, slots=True)
-class BuildOutcome:
-    out: Path
-    acquisitions: tuple[LabelledAcquisition, ...]
-    written: tuple[WrittenAcquisition, ...]
-    plan: PlanReport
-    config: BuildConfig
-
-    @property
-    def rows(self) -> pd.DataFrame:
-        return pd.concat([w.rows for w in self.written], ignore_index=True)
-
-    @property
-    def files(self) -> dict[str, str]:
-        """sha256 of every data file, hashed by the worker that wrote it (in parallel)."""
-        files: dict[str, str] = {}
-        for labelled in self.acquisitions:
-            files.update(labelled.files)
-        for written in self.written:
-            files.update(written.files)
-        return files
-
-
-def sha256_file(path: Path) -> str:
-    digest = hashlib.sha256()
-    with path.open("rb") as stream:
-        for block in iter(lambda: stream.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def label_acquisition(path: Path, config: BuildConfig, root: Path) -> LabelledAcquisition:
@@ -432,133 +368,3 @@ def write_acquisition(
     rows_table.insert(0, "acquisition_id", labelled.acquisition_id)
     files = {path.relative_to(root).as_posix(): sha256_file(path) for path in parts.paths.values()}
     return WrittenAcquisition(labelled.acquisition_id, rows_table, len(position) - len(seen), files)
-
-
-def _map(
-    func: Callable[..., _R],
-    tasks: Sequence[tuple[Any, ...]],
-    *,
-    pool: ProcessPoolExecutor | None,
-    progress: Progress | None,
-    description: str,
-    weights: Sequence[int] | None = None,
-) -> list[_R]:
-    """``[func(*t) for t in tasks]`` over worker processes, results in task order."""
-    weights = list(weights) if weights is not None else [1] * len(tasks)
-    task_id = progress.add_task(description, total=sum(weights)) if progress else None
-    results: list[_R | None] = [None] * len(tasks)
-    if pool is None or len(tasks) <= 1:
-        for i, task in enumerate(tasks):
-            results[i] = func(*task)
-            if progress is not None and task_id is not None:
-                progress.advance(task_id, weights[i])
-    else:
-        futures: dict[Future[_R], int] = {pool.submit(func, *t): i for i, t in enumerate(tasks)}
-        try:
-            for future in as_completed(futures):
-                i = futures[future]
-                results[i] = future.result()
-                if progress is not None and task_id is not None:
-                    progress.advance(task_id, weights[i])
-        except BaseException:
-            for future in futures:
-                future.cancel()
-            raise
-    return [r for r in results if r is not None]
-
-
-def _ready() -> bool:
-    return True
-
-
-@contextlib.contextmanager
-def _worker_pool(workers: int, n_tasks: int) -> Iterator[ProcessPoolExecutor | None]:
-    """Worker processes forked from this one (POSIX): they start in a millisecond with every
-    module already imported, where a forkserver or spawn start imports pandas, pyarrow and cv2
-    (and the CLI's ``__main__``) again, ~1 s of CPU per build. They are forked at once, before
-    the progress bar's thread starts. A fork copies only the calling thread, and a lock another
-    thread holds at that moment (a stream's, the logging module's) stays held in the child: so
-    when other threads run (a caller's), the workers come from a forkserver preloaded with this
-    module instead, as before session 3."""
-    if workers <= 1 or n_tasks <= 1:
-        yield None
-        return
-    methods = multiprocessing.get_all_start_methods()
-    context: multiprocessing.context.BaseContext
-    if "fork" in methods and threading.active_count() == 1:
-        context = multiprocessing.get_context("fork")
-    elif "forkserver" in methods:
-        context = multiprocessing.get_context("forkserver")
-        context.set_forkserver_preload(["labeling.build.writer"])
-    else:
-        context = multiprocessing.get_context()
-    with ProcessPoolExecutor(max_workers=min(workers, n_tasks), mp_context=context) as pool:
-        pool.submit(_ready).result()  # a fork context starts every worker on this submit
-        yield pool
-
-
-def make_progress(enabled: bool) -> Progress:
-    """Bars on stderr, only on a terminal (a pipe or a log gets the summary alone)."""
-    console = Console(stderr=True)
-    return Progress(
-        TextColumn("[bold]{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        console=console,
-        disable=not (enabled and console.is_terminal),
-        transient=False,
-    )
-
-
-def build_dataset(
-    sessions: Path,
-    out: Path,
-    config: BuildConfig,
-    *,
-    workers: int = 2,
-    overwrite: bool = False,
-    show_progress: bool = True,
-    card_template: Path | None = None,
-) -> BuildOutcome:
-    """Build ``out`` from the recordings in ``sessions``; nothing is left at ``out`` on failure."""
-    paths = find_recordings(sessions)
-    with (
-        atomic_directory(out, overwrite=overwrite) as tmp,
-        _worker_pool(workers, len(paths)) as pool,
-        make_progress(show_progress) as progress,
-    ):
-        labelled = _map(
-            label_acquisition,
-            [(p, config, tmp) for p in paths],
-            pool=pool,
-            progress=progress,
-            description="label",
-        )
-        all_frames = pd.concat([a.frames for a in labelled], ignore_index=True)
-        if all_frames.empty:
-            raise DatasetError(
-                f"no labelled frames in {str(sessions)!r} (every frame unmatched or undecodable);"
-                " check the recordings with `dronet-collect inspect`"
-            )
-        planned, plan = plan_dataset(all_frames, config)
-        groups = dict(iter(planned.groupby("acquisition_id", sort=True)))
-        tasks = [
-            (a, groups.get(a.acquisition_id, planned.iloc[0:0]), tmp, config) for a in labelled
-        ]
-        try:
-            written = _map(
-                write_acquisition,
-                tasks,
-                pool=pool,
-                progress=progress,
-                description="write",
-                weights=[len(t[1]) + 1 for t in tasks],
-            )
-        except OSError as err:
-            raise DatasetError(f"cannot write the dataset into {str(out)!r}: {err}") from err
-        outcome = BuildOutcome(out, tuple(labelled), tuple(written), plan, config)
-        from labeling.card import write_card_and_manifest  # imports build: not at the top
-
-        write_card_and_manifest(outcome, tmp, card_template=card_template)
-    return outcome

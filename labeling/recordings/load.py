@@ -13,22 +13,16 @@ channels), not synchronised (``dronet-collect resync``), an empty directory.
 
 from __future__ import annotations
 
-import io
 import json
 import struct
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 from typing import IO, Any
 
 import msgspec
 import numpy as np
 import pandas as pd
-import pyarrow as pa
-import pyarrow.json as pa_json
-from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
-from google.protobuf.message import DecodeError
 from mcap.exceptions import McapError
 from mcap.reader import McapReader, make_reader
 from mcap.summary import Summary
@@ -36,13 +30,13 @@ from numpy.typing import NDArray
 
 from formats.mcap_chunks import iter_channel_messages
 from labeling.errors import DatasetError
+from labeling.recordings.states import _JSON, _block_table_arrow, _merge_blocks, _state_table
 from schemas import topics
 from schemas.acquisition import Characteristics
 from schemas.errors import ConfigError
-from schemas.json_time import NS_PER_S, with_ns_times
+from schemas.json_time import with_ns_times
 from schemas.overrides import OVERRIDES_SUFFIX, Overrides, parse_overrides
 
-_JSON = msgspec.json.Decoder()  # what json.loads returns, ~2x faster on the log blocks
 MCAP_SUFFIX = ".mcap"
 RESYNC_SUFFIX = ".resync.mcap"  # `dronet-collect resync NAME.mcap` writes NAME.resync.mcap
 REQUIRED_TOPICS = (topics.CAMERA_IMAGE, topics.CAMERA_FRAME)
@@ -346,84 +340,6 @@ def load_overrides(recording: Path) -> Overrides | None:
     return overrides
 
 
-def _jpeg(data: bytes, path: Path) -> bytes:
-    try:
-        image = CompressedImage.FromString(data)
-    except DecodeError as err:
-        raise DatasetError(f"bad {topics.CAMERA_IMAGE} message in {str(path)!r}: {err}") from err
-    return bytes(image.data)
-
-
-def iter_jpegs(path: Path, host_receive_ns: Mapping[int, int]) -> Iterator[tuple[int, bytes]]:
-    """Stream ``(frame_seq, jpeg)`` for the frames asked for, one at a time, in file order (the
-    recorder writes in arrival order; chunks are not re-sorted by log_time, which is slow).
-
-    ``host_receive_ns`` maps frame_seq -> log_time (the frame table's column). An image is
-    paired with its frame by the MCAP message ``sequence``, which the recorder sets to the frame
-    seq (log_times can repeat: two frames may arrive in one ``recv``); an image not asked for is
-    skipped without decoding its protobuf. Only chunks holding images are read.
-    """
-    with path.open("rb") as stream:
-        _, summary = _open_reader(stream, path)
-        ids = _channel_ids(summary, [topics.CAMERA_IMAGE])
-        try:
-            for _, sequence, _, data in iter_channel_messages(stream, summary.chunk_indexes, ids):
-                if sequence in host_receive_ns:
-                    yield sequence, _jpeg(data, path)
-        except (McapError, struct.error, ValueError, EOFError, OSError) as err:
-            raise DatasetError(
-                f"recording {str(path)!r} is damaged ({err}); salvage it with "
-                f"`dronet-collect recover {path}`"
-            ) from err
-
-
-class JpegReader:
-    """Random access to one recording's JPEGs by frame_seq (keeps the file open).
-
-    >>> with JpegReader(acq.path, acq.frames) as jpegs:
-    ...     data = jpegs.get(12)
-    """
-
-    def __init__(self, path: Path, frames: pd.DataFrame) -> None:
-        self.path = path
-        self._log_time = dict(
-            zip(frames["frame_seq"].tolist(), frames["host_receive_ns"].tolist(), strict=True)
-        )
-        self._stream = path.open("rb")
-        self._reader, _ = _open_reader(self._stream, path)
-
-    def get(self, frame_seq: int) -> bytes:
-        """The JPEG of one frame, as received."""
-        t = self._log_time.get(frame_seq)
-        if t is None:
-            raise DatasetError(f"no frame {frame_seq!r} in {str(self.path)!r}")
-        try:
-            for _, _, message in self._reader.iter_messages(
-                topics=[topics.CAMERA_IMAGE], starting_at=t, ending_before=t + 1
-            ):
-                if message.sequence == frame_seq:  # several frames can share one log_time
-                    return _jpeg(message.data, self.path)
-        except (McapError, struct.error, ValueError, EOFError) as err:
-            raise DatasetError(f"recording {str(self.path)!r} is damaged ({err})") from err
-        raise DatasetError(
-            f"frame {frame_seq!r} has no {topics.CAMERA_IMAGE} message in {str(self.path)!r}"
-        )
-
-    def close(self) -> None:
-        self._stream.close()
-
-    def __enter__(self) -> JpegReader:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
-
-
 def load_state_log(path: Path) -> pd.DataFrame:
     """The STM32 log blocks as one table: the ``range`` block's rows (the label inputs, 100 Hz)
     with each other block's nearest sample (by host receive time) merged in.
@@ -456,160 +372,3 @@ def _states(raw: Mapping[str, list[bytes]], block_topics: list[str], path: Path)
         return _state_table(docs, block_topics)
     except (KeyError, TypeError, ValueError) as err:
         raise _damaged(path, err) from err
-
-
-_ROW_KEYS = ("tick", "epoch", "host_receive_ns")
-
-
-def _block_columns(docs: list[dict[str, Any]]) -> dict[str, list[Any]]:
-    """One block's messages as columns (every message of a block has the block's variables)."""
-    columns: dict[str, list[Any]] = {k: [int(doc[k]) for doc in docs] for k in _ROW_KEYS}
-    for group, values in docs[0].items():
-        if isinstance(values, dict):
-            for name in values:
-                columns[f"{group}.{name}"] = [doc[group][name] for doc in docs]
-    return columns
-
-
-def _arrow_type(value: Any) -> pa.DataType | None:
-    if isinstance(value, bool):
-        return pa.bool_()
-    if isinstance(value, int):
-        return pa.int64()
-    if isinstance(value, float):
-        return pa.float64()
-    return None
-
-
-def _block_table_arrow(datas: list[bytes]) -> dict[str, NDArray[Any]] | None:
-    """One block's messages as :func:`_block_columns`' columns, parsed by Arrow against the
-    schema of the first message (int -> int64, float -> float64, bool): None when a message
-    does not fit it (another type, a missing or extra field, NaN, a newline in a message), and
-    the caller decodes message by message instead, so the table is the same either way."""
-    try:
-        first = _JSON.decode(datas[0])
-    except msgspec.DecodeError:
-        return None
-    if not isinstance(first, dict):
-        return None
-    fields: list[pa.Field] = []
-    names: list[str] = []
-    for key, value in first.items():
-        if key == _TIME_KEY:  # {sec, nsec}: host_receive_ns is computed from it below
-            if not isinstance(value, dict) or not all(type(value.get(k)) is int for k in _SEC_NSEC):
-                return None
-            fields.append(pa.field(key, pa.struct([(k, pa.int64()) for k in _SEC_NSEC])))
-        elif isinstance(value, dict):
-            children = [(name, _arrow_type(v)) for name, v in value.items()]
-            if not children or any(t is None for _, t in children):
-                return None
-            fields.append(pa.field(key, pa.struct([(n, t) for n, t in children if t])))
-            names += [f"{key}.{name}" for name, _ in children]
-        else:
-            kind = _arrow_type(value)
-            if kind is None:
-                return None
-            fields.append(pa.field(key, kind))
-    timed = _TIME_KEY in first
-    if timed == (_KEY in first) or not all(
-        type(first.get(key)) is int for key in _ROW_KEYS if not (timed and key == _KEY)
-    ):
-        return None  # the row keys are ints (int() of anything else: the slow path decides)
-    blob = b"\n".join(datas)
-    if blob.count(b"\n") != len(datas) - 1:
-        return None
-    try:
-        table = pa_json.read_json(
-            io.BytesIO(blob),
-            read_options=pa_json.ReadOptions(use_threads=False, block_size=len(blob) + 1),
-            parse_options=pa_json.ParseOptions(
-                explicit_schema=pa.schema(fields), unexpected_field_behavior="error"
-            ),
-        ).flatten()
-    except (pa.ArrowException, ValueError, TypeError, OverflowError):  # the slow path decides
-        return None
-    if table.num_rows != len(datas) or any(c.null_count for c in table.columns):
-        return None
-    columns = {
-        name: table.column(name).to_numpy() for name in _ROW_KEYS if name != _KEY or not timed
-    }
-    if timed:
-        sec, nsec = (table.column(f"{_TIME_KEY}.{k}").to_numpy() for k in _SEC_NSEC)
-        if (nsec < 0).any() or (nsec >= NS_PER_S).any() or (sec < 0).any():
-            return None  # what with_ns_times refuses: the slow path names the message
-        columns[_KEY] = sec * NS_PER_S + nsec
-    return {name: columns[name] for name in _ROW_KEYS} | {
-        name: table.column(name).to_numpy() for name in names
-    }
-
-
-def _state_table(docs: Mapping[str, list[dict[str, Any]]], block_topics: list[str]) -> pd.DataFrame:
-    blocks = {t: pd.DataFrame(_block_columns(docs[t])) for t in block_topics if docs.get(t)}
-    return _merge_blocks(blocks)
-
-
-def _merge_blocks(blocks: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
-    """The base block's rows (``range``) with each other block's nearest sample merged in."""
-    if not blocks:
-        return pd.DataFrame(columns=list(_ROW_KEYS))
-    columns = {t: {c: table[c].to_numpy() for c in table.columns} for t, table in blocks.items()}
-    merged = _merge_nearest(_base_and_others(columns))
-    if merged is not None:
-        return merged
-    base_topic = _base_topic(blocks)
-    table = blocks[base_topic].sort_values(_KEY, kind="stable")
-    for topic in sorted(set(blocks) - {base_topic}):
-        other = blocks[topic].sort_values(_KEY, kind="stable")
-        other = other.drop(columns=["tick", "epoch"])
-        table = pd.merge_asof(table, other, on=_KEY, direction="nearest")
-    return table.reset_index(drop=True)
-
-
-_KEY = "host_receive_ns"
-_TIME_KEY = "host_receive_time"  # what the messages hold since times became {sec, nsec}
-_SEC_NSEC = ("sec", "nsec")
-_Columns = dict[str, NDArray[Any]]
-
-
-def _base_topic(blocks: Mapping[str, object]) -> str:
-    base_topic = topics.log_block_topic("range")
-    return base_topic if base_topic in blocks else sorted(blocks)[0]
-
-
-def _base_and_others(blocks: Mapping[str, _Columns]) -> list[_Columns]:
-    """The base block first, then the others by topic: the order of the merged columns."""
-    base_topic = _base_topic(blocks)
-    return [blocks[base_topic], *(blocks[t] for t in sorted(set(blocks) - {base_topic}))]
-
-
-def _merge_nearest(blocks: list[_Columns]) -> pd.DataFrame | None:
-    """What :func:`_merge_blocks` does with pandas (each table sorted on the receive time, then
-    ``pd.merge_asof(base, other, on=host_receive_ns, direction="nearest")`` per other block,
-    without their tick and epoch), on numpy columns and built into one table: each base row
-    takes the other block's nearest row, the earlier one on a tie (the last of equal keys
-    before, the first of equal keys after: merge_asof's choice, property-tested against it).
-    None (the caller merges with pandas) when a name repeats (merge_asof adds suffixes), a block
-    is empty or a key is not an integer."""
-    base, others = blocks[0], blocks[1:]
-    if any(_KEY not in b or b[_KEY].dtype.kind != "i" or not len(b[_KEY]) for b in blocks):
-        return None
-    order = np.argsort(base[_KEY], kind="stable")
-    keys = base[_KEY][order]
-    columns: dict[str, NDArray[Any]] = {c: values[order] for c, values in base.items()}
-    for other in others:
-        added = [c for c in other if c not in (_KEY, "tick", "epoch")]
-        if set(added) & set(columns):
-            return None
-        other_order = np.argsort(other[_KEY], kind="stable")
-        other_keys = other[_KEY][other_order]
-        last = len(other_keys) - 1
-        before = np.searchsorted(other_keys, keys, side="right") - 1  # last key <= the row's
-        after = np.searchsorted(other_keys, keys, side="left")  # first key >= the row's
-        has_before, has_after = before >= 0, after <= last
-        gap_before = keys - other_keys[np.maximum(before, 0)]
-        gap_after = other_keys[np.minimum(after, last)] - keys
-        take_after = ~has_before | (has_after & (gap_after < gap_before))
-        rows = other_order[np.where(take_after, after, before)]
-        for column in added:
-            columns[column] = other[column][rows]
-    return pd.DataFrame(columns)

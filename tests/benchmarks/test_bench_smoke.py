@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from labeling.build.config import BuildConfig, OutputConfig
-from labeling.build.writer import build_dataset
+from labeling.build.pipeline import build_dataset
 from labeling.export.pulp_dronet import export_pulp_dronet
 from tests.fixtures.mcap_factory import write_session
 

@@ -9,10 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
-from collector.camera.stream import DecodedFrame, DecoderCounters, StreamDecoder
+from collector.camera.frame import DecodedFrame, DecoderCounters
+from collector.camera.stream import StreamDecoder
 from collector.mcap_sink import McapSink
 from collector.radio import RadioSample
-from collector.recorder import LogEvent, RecordConfig, RecordingSession
+from collector.session import LogEvent, RecordConfig, RecordingSession
 from schemas.wire import NinaOrder
 from tests.collector.gap8_stream import random_jpeg, stream_writes
 

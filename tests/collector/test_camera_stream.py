@@ -11,13 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from collector.camera.stream import (
-    DecodedFrame,
-    FrameStatus,
-    StreamDecoder,
-    jpeg_decodes,
-    parse_header,
-)
+from collector.camera.frame import DecodedFrame, FrameStatus, jpeg_decodes, parse_header
+from collector.camera.stream import StreamDecoder
 from schemas.wire import NinaOrder
 from tests.collector.gap8_stream import random_jpeg, split_jpeg, stream_writes
 

@@ -30,7 +30,8 @@ from cflib.crazyflie.log import LogConfig
 from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
 from hypothesis import example, given
 
-from collector.camera.stream import FrameStatus, StreamDecoder
+from collector.camera.frame import FrameStatus
+from collector.camera.stream import StreamDecoder
 from collector.matching import StateSample
 from collector.messages import log_block
 from collector.sync.ticks import TickUnwrapper

@@ -15,9 +15,10 @@ import numpy as np
 import pytest
 
 from firmware_stubs.clock import ClockConfig, TickClock
+from firmware_stubs.config import EmulatorConfig
 from firmware_stubs.faults import Faults, parse_faults
 from firmware_stubs.gap8 import Gap8, Gap8Config
-from firmware_stubs.server import Emulator, EmulatorConfig
+from firmware_stubs.server import Emulator
 from firmware_stubs.world.drone import Drone
 from tests.firmware_stubs.conftest import RunningEmulator
 from tests.firmware_stubs.stream_client import receive_frames

@@ -15,7 +15,8 @@ from firmware_stubs.faults import Faults, parse_faults
 from firmware_stubs.gap8 import Gap8, Gap8Config
 from firmware_stubs.world.drone import Drone
 from firmware_stubs.world.flight import DEAD_ZONE, apply_dead_zone
-from firmware_stubs.world.scenarios import SCENARIOS, arc_lengths, build_floor_plan
+from firmware_stubs.world.paths import arc_lengths
+from firmware_stubs.world.scenarios import SCENARIOS, build_floor_plan
 from firmware_stubs.world.world import SurfaceKind, Surfaces, cast_rays
 from schemas.acquisition import Behaviour, Light, Obstacles, PathKind, Scenario
 from schemas.wire import NinaOrder

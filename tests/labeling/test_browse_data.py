@@ -15,17 +15,12 @@ import pytest
 from typer.testing import CliRunner
 
 from dronet_collect.cli import app
-from labeling.browse.sources import (
-    DatasetSource,
-    RecordingsSource,
-    open_source,
-    read_overrides,
-    write_overrides,
-)
+from labeling.browse.overrides import read_overrides, write_overrides
+from labeling.browse.sources import DatasetSource, RecordingsSource, open_source
 from labeling.browse.state import FilterField
 from labeling.browse.view import BrowseApp
 from labeling.build.config import BuildConfig, CollisionConfig
-from labeling.build.writer import build_dataset
+from labeling.build.pipeline import build_dataset
 from labeling.errors import BrowseError
 from schemas.overrides import FrameEdit, Overrides, parse_overrides
 from tests.fixtures.mcap_factory import render_frame, write_acquisition, write_session

@@ -18,7 +18,7 @@ from typer.testing import CliRunner
 from dronet_collect.cli import app
 from formats.jpeg import decode_gray
 from labeling.build.config import BalanceConfig, BuildConfig, parse_config
-from labeling.build.writer import build_dataset
+from labeling.build.pipeline import build_dataset
 from labeling.dataset_schema import FRAME_SCHEMA
 from schemas import topics
 from schemas.overrides import FrameEdit, Overrides, dump_overrides
@@ -105,7 +105,8 @@ def test_augmented_rows_record_params_and_flip_negates_yaw(dataset: Path) -> Non
 
 
 def test_originals_are_stored_as_received(dataset: Path, sessions: Path) -> None:
-    from labeling.recordings.load import JpegReader, load_acquisition
+    from labeling.recordings.jpegs import JpegReader
+    from labeling.recordings.load import load_acquisition
 
     table = _read(dataset)
     row = table[(table["acquisition_id"] == "acq03") & table["augmentation"].isna()].iloc[0]

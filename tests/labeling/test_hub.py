@@ -14,9 +14,10 @@ import pyarrow.parquet as pq
 import pytest
 from huggingface_hub import DatasetCard
 
+from formats.hashing import sha256_file
 from formats.jpeg import decode_gray
 from labeling.build.config import BuildConfig, OutputConfig
-from labeling.build.writer import build_dataset, sha256_file
+from labeling.build.pipeline import build_dataset
 from labeling.card import content_hash
 from labeling.dataset_schema import DATA_CARD_FILE, MANIFEST_FILE, frame_schema
 from labeling.hub import COLLISION_NAMES, HF_SPLITS

@@ -14,11 +14,10 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from labeling.errors import DatasetError
+from labeling.recordings.jpegs import JpegReader, iter_jpegs
 from labeling.recordings.load import (
     FRAME_COLUMNS,
-    JpegReader,
     find_recordings,
-    iter_jpegs,
     load_acquisition,
     load_recordings,
 )
@@ -195,7 +194,8 @@ ARROW_CASES = {"regular", "nan", "int-in-float-column"}  # the others take the s
     ],
 )
 def test_state_table_arrow_path_equals_the_message_by_message_decode(case: str) -> None:
-    from labeling.recordings.load import _block_table_arrow, _decode_topics, _state_table, _states
+    from labeling.recordings.load import _decode_topics, _states
+    from labeling.recordings.states import _block_table_arrow, _state_table
 
     edits = {
         "regular": {},
@@ -249,7 +249,7 @@ def test_state_table_arrow_path_equals_the_message_by_message_decode(case: str) 
 def test_nearest_merge_of_blocks_is_pandas_merge_asof(seed: int) -> None:
     # small key ranges: many ties and repeated receive times, the cases where "nearest" must
     # pick what merge_asof picks
-    from labeling.recordings.load import _merge_blocks
+    from labeling.recordings.states import _merge_blocks
 
     rng = np.random.default_rng(seed)
     span = int(rng.integers(1, 60))

@@ -11,7 +11,8 @@ from mcap.reader import make_reader
 
 from formats.mcap_chunks import ChunkError, iter_channel_messages
 from labeling.errors import DatasetError
-from labeling.recordings.load import iter_jpegs, load_acquisition, load_state_log
+from labeling.recordings.jpegs import iter_jpegs
+from labeling.recordings.load import load_acquisition, load_state_log
 from schemas import topics
 from tests.collector.mcap_samples import write_recording
 from tests.fixtures.mcap_factory import write_acquisition

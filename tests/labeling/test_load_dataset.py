@@ -14,7 +14,7 @@ from dronet_collect.cli import app
 from formats.jpeg import decode_gray
 from labeling.build.augment import centre_crop
 from labeling.build.config import BuildConfig, OutputConfig, parse_config
-from labeling.build.writer import build_dataset
+from labeling.build.pipeline import build_dataset
 from labeling.dataset_schema import PIXELS_COLUMN
 from labeling.errors import DatasetError
 from labeling.reader import TrainingBatch, dataset_files, iter_training_batches

@@ -23,7 +23,7 @@ from typer.testing import CliRunner
 from dronet_collect.cli import app
 from formats.jpeg import decode_gray
 from labeling.build.config import BuildConfig
-from labeling.build.writer import build_dataset
+from labeling.build.pipeline import build_dataset
 from tests.fixtures.mcap_factory import write_session
 
 runner = CliRunner()

@@ -29,8 +29,8 @@ torch = pytest.importorskip("torch", reason="the torch extra is not installed")
 from torch.utils.data import DataLoader  # noqa: E402
 
 from labeling.build.config import BuildConfig, OutputConfig  # noqa: E402
+from labeling.build.pipeline import build_dataset  # noqa: E402
 from labeling.build.split import SPLITS  # noqa: E402
-from labeling.build.writer import build_dataset  # noqa: E402
 from labeling.export.pulp_dronet import INDEX_FILE, PARTITIONED_FILE, export_pulp_dronet  # noqa: E402
 from labeling.torch_dataset import DronetParquetDataset  # noqa: E402
 from tests.fixtures.mcap_factory import write_session  # noqa: E402
