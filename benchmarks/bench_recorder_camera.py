@@ -6,7 +6,7 @@ Emulator frames (u-turn and office-turns, GAP8 layout) as the NINA streams them,
 * ``StreamDecoder.feed`` (camera-decode thread): framing, the Huffman walk of every
   frame (``collector/camera/_jpegscan.c``) and the "does it decode" check at 1/8 scale.
   Baseline, same run:
-  the same decoder with the walk of ``jpeg_check._scan_entropy_py`` (the Python reference) and
+  the same decoder with the walk of ``check._scan_entropy_py`` (the Python reference) and
   a full-size decode check -- what session 2 ran.
 * ``ImageMotion.shift_px`` (the online matcher, writing thread): decode, column profile and mean
   linear intensity. Baseline, same run: the same steps in float64 numpy (session 2's code).

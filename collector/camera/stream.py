@@ -23,7 +23,7 @@ All bytes are kept in one carry-over buffer across ``feed`` calls, so a marker s
 ``recv`` results is found like any other (the pulp-dronet receiver searched each ``recv(512)``
 on its own and merged frames when ``FF``|``D8`` straddled a read).
 
-Every frame's entropy data is walked with the header's Huffman tables (``jpeg_check``, in C:
+Every frame's entropy data is walked with the header's Huffman tables (``check``, in C:
 ~0.1 ms a frame): OpenCV "decodes" a truncated scan (an overflowed encoder buffer, §3b), a
 fragment or two merged frames without a word. A truncated frame whose tick made a gap or a new
 epoch does not teach the tick history (its trailer may be entropy bytes: a GAP8 reset
