@@ -1,0 +1,55 @@
+"""The repository speaks of the product only: no line narrates who changed what when."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+# Built from pieces so that this file does not match itself.
+NARRATION = re.compile(
+    "|".join(
+        (
+            r"\bsession [0-9]",
+            r"\bsession-[0-9]",
+            "the " + "lead",
+            "helper" + "'s",
+            "shared" + "/",
+            r"\bissues? #?[0-9]",
+            r"\bPR #[0-9]",
+        )
+    ),
+    re.IGNORECASE,
+)
+TEXT_SUFFIXES = {".py", ".pyi", ".c", ".md", ".toml", ".txt", ".sh", ".mjs", ".json", ".cfg"}
+
+
+def _tracked_files() -> list[Path]:
+    listed = subprocess.run(
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard"],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        check=True,
+    ).stdout.split("\n")
+    return [ROOT / name for name in listed if name]
+
+
+def test_no_line_narrates_the_projects_history() -> None:
+    found = []
+    for path in _tracked_files():
+        if path.suffix not in TEXT_SUFFIXES and path.name != "Makefile":
+            continue
+        if not path.is_file() or path.is_symlink():
+            continue
+        for number, line in enumerate(path.read_text(errors="replace").splitlines(), 1):
+            if NARRATION.search(line):
+                found.append(f"{path.relative_to(ROOT)}:{number}: {line.strip()[:100]}")
+    assert not found, "history narration (history lives in git):\n" + "\n".join(found)
+
+
+def test_the_check_finds_a_narrating_line() -> None:
+    for line in ("as in Session 2's code", "the lead" + "'s cost", "see shared" + "/DESIGN.md"):
+        assert NARRATION.search(line), line
+    assert not NARRATION.search("one session per acquisition; the leading edge")
