@@ -42,7 +42,9 @@ def test_the_wheel_ships_the_data_card_template_and_the_schemas(tmp_path: Path) 
         )
     assert card == (ROOT / "data_card.md").read_bytes()  # the top-level template itself
     assert "labeling/build.example.toml" in names
-    assert [n for n in names if n.startswith("collector/_jpegscan") and n.endswith(".so")], names
+    assert [n for n in names if n.startswith("collector/camera/_jpegscan") and n.endswith(".so")], (
+        names
+    )
     shipped = {n for n in names if n.startswith("schemas/json/")}
     assert shipped == {f"schemas/json/{p.name}" for p in (ROOT / "schemas" / "json").glob("*.json")}
     # torch only through the extra, pinned to the one CPU build
@@ -55,13 +57,20 @@ def test_the_wheel_ships_the_data_card_template_and_the_schemas(tmp_path: Path) 
 def test_the_tool_never_imports_torch() -> None:
     """The base install has no torch: only labeling.torch_dataset imports it."""
     code = (
-        "import sys, collector.cli, labeling.build, labeling.load_dataset, labeling.hub; "
+        "import sys, dronet_collect.cli, labeling.build.pipeline, labeling.reader, labeling.hub; "
         "assert 'torch' not in sys.modules, 'torch imported'"
     )
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120, cwd=ROOT)
     importers = [
         p.relative_to(ROOT).as_posix()
-        for package in ("schemas", "collector", "labeling", "firmware_stubs")
+        for package in (
+            "dronet_collect",
+            "schemas",
+            "formats",
+            "collector",
+            "labeling",
+            "firmware_stubs",
+        )
         for p in (ROOT / package).rglob("*.py")
         if "import torch" in p.read_text() or "from torch" in p.read_text()
     ]
