@@ -14,8 +14,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from collector.sync.recording_io import read_recording
-from labeling.build.writer import build_dataset
 from labeling.build.config import BuildConfig
+from labeling.build.pipeline import build_dataset
 from labeling.recordings.load import load_acquisition
 from schemas import topics
 from schemas.json_time import NS_PER_S, time_json, time_ns, with_ns_times
@@ -123,7 +123,8 @@ def _blocks(n: int, *, legacy: bool, legacy_at: int = -1) -> list[bytes]:
 
 @pytest.mark.parametrize("case", ["new", "mixed"])
 def test_the_state_log_reads_time_objects_exactly(case: str) -> None:
-    from labeling.recordings.load import _block_table_arrow, _states
+    from labeling.recordings.load import _states
+    from labeling.recordings.states import _block_table_arrow
 
     topic = topics.log_block_topic("range")
     path = Path("x.mcap")
