@@ -7,9 +7,9 @@ Emulator frames (u-turn and office-turns, GAP8 layout) as the NINA streams them,
   frame (``collector/camera/_jpegscan.c``) and the "does it decode" check at 1/8 scale.
   Baseline, same run:
   the same decoder with the walk of ``check._scan_entropy_py`` (the Python reference) and
-  a full-size decode check -- what session 2 ran.
+  a full-size decode check (the previous recorder).
 * ``ImageMotion.shift_px`` (the online matcher, writing thread): decode, column profile and mean
-  linear intensity. Baseline, same run: the same steps in float64 numpy (session 2's code).
+  linear intensity. Baseline, same run: the same steps in float64 numpy.
 
     .venv/bin/python benchmarks/bench_recorder_camera.py
 """
@@ -71,7 +71,7 @@ def _decode_ms(reads: list[bytes], validate: Callable[[bytes, int, int], bool]) 
 
 
 class _Float64Motion:
-    """Session 2's ImageMotion: full decode, float64 numpy profile, bincount mean."""
+    """The baseline ImageMotion: full decode, float64 numpy profile, bincount mean."""
 
     def __init__(self) -> None:
         self._previous: np.ndarray | None = None
@@ -104,7 +104,7 @@ def main() -> None:
     )
     reads = [stream[i : i + 65536] for i in range(0, len(stream), 65536)]
     ours_decode = _decode_ms(reads, camera_frame.jpeg_decodes)
-    names = camera_stream.__dict__  # the decoder with session 2's walk: the Python one
+    names = camera_stream.__dict__  # the decoder with the Python walk
     walk_c, names["scan_entropy"] = names["scan_entropy"], _scan_entropy_py
     try:
         base_decode = _decode_ms(reads, _full_size_decodes)
@@ -120,7 +120,7 @@ def main() -> None:
     )
     print()
     print(
-        "| step | ours ms/frame | baseline (session 2) ms/frame | ratio "
+        "| step | ours ms/frame | baseline ms/frame | ratio "
         f"| ours at {PAPER_X20_FPS} frame/s (20x) |"
     )
     print("|---|---:|---:|---:|---:|")

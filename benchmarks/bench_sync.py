@@ -289,7 +289,7 @@ def accuracy() -> None:
             offline, online, anchor, line = evaluate(mcap, truth, config)
             print(_row(f"{name}: ours (resync, default)", offline))
             print(_row(f"{name}: ours (online, as recorded)", online))
-            fixed_exposure = SyncConfig(exposure_ns=8_000_000)  # session 1's model, same run
+            fixed_exposure = SyncConfig(exposure_ns=8_000_000)  # a fixed 8 ms exposure, same run
             print(
                 _row(
                     f"{name}: ours (resync, exposure fixed 8 ms)",

@@ -1,7 +1,7 @@
 """Adapter. The STM32 side: real cflib over any URI it accepts (``udp://`` emulator, ``radio://``).
 
 cflib has no connect timeout over UDP (``SyncCrazyflie.open_link`` waits for ever on a silent
-peer, ``shared/protocols/crtp-udp.md`` §2, §6), so this client uses the asynchronous
+peer, ``docs/protocols.md`` §3), so this client uses the asynchronous
 ``Crazyflie`` API and waits for ``connected`` with its own deadline, retrying refused attempts
 until then. Once connected it starts one ``LogConfig`` per :data:`schemas.wire.LOG_BLOCKS`
 entry and hands every packet to ``on_sample`` (on cflib's single callback thread: keep it

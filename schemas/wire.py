@@ -1,7 +1,7 @@
 """Pure. Wire constants shared by the emulated MCUs and the collector.
 
-Byte-level facts come from ``shared/protocols/crtp-udp.md`` (CRTP over UDP, cflib 0.1.34) and
-``shared/protocols/aideck-stream.md`` (pulp-dronet frame streamer, GPIO tick sync).
+Byte-level facts: ``docs/protocols.md`` (CRTP over UDP with cflib, the pulp-dronet frame
+streamer, the GPIO tick sync).
 """
 
 from __future__ import annotations

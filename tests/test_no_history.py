@@ -13,7 +13,7 @@ NARRATION = re.compile(
         (
             r"\bsession [0-9]",
             r"\bsession-[0-9]",
-            "the " + "lead",
+            "the " + r"lead\b",
             "helper" + "'s",
             "shared" + "/",
             r"\bissues? #?[0-9]",
@@ -50,6 +50,7 @@ def test_no_line_narrates_the_projects_history() -> None:
 
 
 def test_the_check_finds_a_narrating_line() -> None:
-    for line in ("as in Session 2's code", "the lead" + "'s cost", "see shared" + "/DESIGN.md"):
+    narrating = ("as in Session " + "2's code", "the le" + "ad's cost", "see shared" + "/DESIGN.md")
+    for line in narrating:
         assert NARRATION.search(line), line
-    assert not NARRATION.search("one session per acquisition; the leading edge")
+    assert not NARRATION.search("one session per acquisition; a leading edge")

@@ -1,6 +1,6 @@
 """Pure. Decoder of the AI-deck (pulp-dronet frame streamer) TCP byte stream: bytes in, frames out.
 
-The stream carries no framing of its own (``shared/protocols/aideck-stream.md`` §1.4). Per frame
+The stream carries no framing of its own (``docs/protocols.md`` §1.4). Per frame
 the NINA forwards the JPEG entropy data in chunks of 765–1024 B, the footer ``FF D9``, the final
 chunk followed by the u64 LE GPIO tick, then the constant 306-byte JPEG header (SOI … SOS) that
 belongs to the *next* frame::

@@ -72,7 +72,7 @@ def _worker_pool(workers: int, n_tasks: int) -> Iterator[ProcessPoolExecutor | N
     the progress bar's thread starts. A fork copies only the calling thread, and a lock another
     thread holds at that moment (a stream's, the logging module's) stays held in the child: so
     when other threads run (a caller's), the workers come from a forkserver preloaded with this
-    module instead, as before session 3."""
+    module instead."""
     if workers <= 1 or n_tasks <= 1:
         yield None
         return

@@ -1,6 +1,6 @@
 """A slow, obviously correct writer of the GAP8/NINA byte stream: the oracle of the decoder tests.
 
-Written from ``shared/protocols/aideck-stream.md`` §1.4, independently of the emulator.
+Written from ``docs/protocols.md`` §1.4, independently of the emulator.
 """
 
 from __future__ import annotations

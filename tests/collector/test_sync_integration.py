@@ -93,7 +93,7 @@ def test_online_equals_resync_and_nothing_matches_across_a_reboot(
 def test_a_recording_made_without_the_emulators_time_scale_is_flagged_and_resync_says_which(
     tmp_path: Path, emulator_factory: list[Emulator]
 ) -> None:
-    """The ~25-30 % of frames unmatched "in a periodic pattern" of session 2: an emulator at
+    """The ~25-30 % of frames unmatched "in a periodic pattern": an emulator at
     --time-scale K recorded without ``--meta emulator.time_scale=K``. The matcher then runs at
     1x, every segment's tick→host line is 1/K off nominal and refused as implausible, and the
     frames at each ~1 s segment's ends come out inconsistent. The recorder now logs it, resync

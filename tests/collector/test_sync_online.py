@@ -79,7 +79,7 @@ def test_a_camera_lagging_beyond_the_hold_gives_unmatched_frames_not_a_crash() -
     the matcher with their (socket) receive times after the radio has passed them by more than
     ``hold_host_ns`` plus the late-frame slack, so their segment was placed without them. Such
     a frame once joined the next segment's frames and ``zip(..., strict=True)`` raised in the
-    clock stage (the recorder crash of session 2, final_4b row). Now: unmatched; every frame
+    clock stage (a recorder crash, final_4b row): unmatched; every frame
     still gets one match, and what is matched online is offline's match up to the latency fit
     (which saw fewer frames: ~2 ms here)."""
     rec = simulate(SimConfig(duration_s=14), np.random.default_rng(1))

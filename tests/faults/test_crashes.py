@@ -46,7 +46,7 @@ from tests.collector.test_record_emulated import (
     _truth_sample_keys,
 )
 
-KILLS = 10  # real SIGKILLs per run (issue 8), on LANES emulators at once
+KILLS = 10  # real SIGKILLs per run, on LANES emulators at once
 LANES = 2  # each emulator serves KILLS // LANES recorders one after the other
 KILL_AFTER_S = (2.8, 4.8)  # a kill this long after the .part appeared (0.8-2.8 s of old frames)
 MIN_OLD_FRAMES = 2  # per kill, frames sent > 2 s before it (not vacuous); 10 fps

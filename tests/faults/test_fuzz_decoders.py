@@ -124,7 +124,7 @@ def _damage(data: bytes, edits: list[tuple[str, int, bytes]]) -> tuple[bytearray
     prefix=st.binary(max_size=600),
     with_headers=st.booleans(),
 )
-# found by CI (session 1): a 9-byte body ending in FF D9 was split as order B with a 7-byte trailer
+# found by CI: a 9-byte body ending in FF D9 was split as order B with a 7-byte trailer
 @example(
     order=NinaOrder.A,
     n=1,

@@ -62,8 +62,8 @@ def test_demo_builds_a_dataset_whose_labels_match_the_truth(tmp_path: Path) -> N
     # Labels are judged on the ToF the STM32 logged within 25 ms of each frame's true exposure,
     # as the fault matrix judges them: the emulated VL53L1x holds each reading 50 ms, so at an
     # object's edge the logged range lags the geometry and a label against range_true_mm can
-    # be "wrong" while following the sensor, as it must (session 2 loosened the geometric
-    # agreement to 97 % for those frames). Tolerance 0 on the frames with one logged label.
+    # be "wrong" while following the sensor, as it must. Tolerance 0 on the frames with one logged
+    # label.
     data = pq.read_table(
         root / "dataset" / "data", columns=["acquisition_id", "tick", "collision", "copy_index"]
     ).to_pandas()
