@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 
 from labeling.browse import state as bs  # noqa: E402
 from labeling.browse.sources import open_source  # noqa: E402
-from labeling.browse.view import BrowseApp, decode_gray  # noqa: E402
+from labeling.browse.view import BrowseApp, display_image  # noqa: E402
 from tests.fixtures.mcap_factory import write_acquisition  # noqa: E402
 
 N_FRAMES = 3000  # 5 minutes at 10 frame/s
@@ -38,7 +38,7 @@ class BaselineApp(BrowseApp):
         state, track = self._state, self._track
         assert track is not None
         i = state.frame_index
-        image = decode_gray(self._source.jpeg(track.acquisition_id, i))
+        image = display_image(self._source.jpeg(track.acquisition_id, i))
         self._image.image = image
         self._frustum.image = image
         wxyz, position = bs.camera_pose(track.x_m[i], track.y_m[i], track.z_m[i], track.yaw_deg[i])

@@ -1,17 +1,6 @@
-"""Adapter. ``dronet-collect demo``: the whole pipeline on a machine with no drone.
+"""Adapter. ``dronet-collect demo``: emulate and record flights, build, export, score, summarise::
 
-A composition root (with :mod:`dronet_collect.cli`, the only modules allowed to import across
-packages). For each acquisition it starts ``dronet-collect emulate`` as a subprocess -- a drone on
-loopback ports, exactly as a real one is reached -- and records it with ``dronet-collect record``
-through the real sockets; two flights at a time, at a time scale. Then it builds the dataset with
-:func:`labeling.build.writer.build_dataset`, exports the PULP-Dronet layout, scores the collision
-labels against the emulator's ground truth, and prints a summary and how to browse it::
-
-    DIR/sessions/<acq>.mcap     the recordings (open them in Foxglove)
-    DIR/truth/<acq>/            the emulator's ground truth (frames.parquet, samples.parquet)
-    DIR/logs/                   each emulator's and recorder's output
-    DIR/dataset/                Parquet + manifest.json + README.md (the data card)
-    DIR/pulp-dronet/            the PULP-Dronet v3 folder layout
+DIR/sessions/<acq>.mcap  DIR/truth/<acq>/  DIR/logs/  DIR/dataset/  DIR/pulp-dronet/
 """
 
 from __future__ import annotations

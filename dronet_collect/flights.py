@@ -1,13 +1,5 @@
-"""Adapter. An emulated drone and a recorder as processes, started the way a user starts them.
-
-``dronet-collect emulate`` (ephemeral loopback ports, ground truth written on exit) and
-``dronet-collect record`` connected to it through the real sockets. The demo, the end-to-end
-tests and the benchmarks all fly through these functions, so there is one definition of how a
-flight starts (the emulator's readiness line), when a recording has begun (its ``.mcap.part``
-exists) and how processes are stopped (SIGINT, then a kill when they do not exit).
-
-Nothing here imports the emulator: the emulator is reached only through its command line.
-"""
+"""Adapter. An emulated drone and a recorder as processes, started, watched and stopped the way
+a user runs them; the one definition the demo, the end-to-end tests and the benchmarks use."""
 
 from __future__ import annotations
 

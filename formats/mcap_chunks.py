@@ -1,17 +1,5 @@
-"""Adapter. Reads the messages of chosen channels of an indexed MCAP file, fast.
-
-``mcap``'s reader turns every record of every chunk it opens into an object, byte by byte
-through a Python stream (~45 µs a record: most of a build's time went there). This reader
-opens only the chunks whose chunk index lists a wanted channel (one seek and one read each),
-checks the chunk's CRC, decompresses it and walks its records with ``struct.unpack_from`` over
-the decompressed bytes, building nothing for the records of other channels. The recorder puts
-the camera images in chunks of their own (``collector.mcap_sink``), so the state log and the frame
-table are read without decompressing a single image, and the images without the state log;
-files with mixed chunks (older recordings) read the same, only slower.
-
-The summary (chunk indexes, channels) comes from ``mcap``'s reader (``labeling.recordings.load``); a
-damaged chunk raises :class:`ChunkError` (a ``ValueError``) for the caller to report.
-"""
+"""Adapter. The messages of chosen channels of an indexed MCAP file: only the chunks whose index
+lists a wanted channel are read, CRC-checked and walked; a damaged chunk raises ChunkError."""
 
 from __future__ import annotations
 

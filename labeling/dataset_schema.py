@@ -84,6 +84,17 @@ FRAME_SCHEMA: Final = with_features(
 # With `[output] pixels = true` (`build --pixels`): the network input decoded, side x side uint8
 # row-major (side = augment.crop_size_px, in the schema metadata): originals centre-cropped,
 # augmented copies as they are. Stored without compression or dictionary: read zero-copy.
+# the acquisition characteristics every row carries (schemas.acquisition), in schema order
+CHARACTERISTIC_COLUMNS: Final = (
+    "scenario",
+    "path",
+    "obstacles",
+    "behaviour",
+    "light",
+    "height_m",
+    "place_id",
+    "date",
+)
 PIXELS_COLUMN: Final = "pixels"
 PIXELS_SIDE_KEY: Final = "dronet_collect.pixels_side_px"
 

@@ -1,16 +1,5 @@
-"""Pure. Does a baseline grayscale JPEG's entropy data hold exactly the blocks its header declares?
-
-OpenCV (libjpeg) decodes a JPEG whose entropy data is cut short or starts in the middle anyway:
-it prints "Corrupt JPEG data: premature end of data segment" and fills the rest with grey, and
-says nothing to the caller. The first body of a TCP connection can be such a fragment (a client
-joining mid-frame, aideck-stream.md §1.4), so the decoder checks it here: the Huffman codes are
-walked (no IDCT) block by block, and the data is complete when exactly
-``ceil(w/8) × ceil(h/8)`` blocks end within the last byte (GAP8 pads with 0-bits, libjpeg with
-1-bits: both accepted). The header's tables are parsed here (cached per header); the walk itself
-runs in C (``collector/camera/_jpegscan.c``, ~0.1 ms for a 324×244 frame, without the GIL), so every
-frame is walked. ``_scan_entropy_py`` is the same walk in Python (~5 ms a frame): the reference
-the C walk is tested against.
-"""
+"""Pure. Does a baseline grayscale JPEG's entropy data hold exactly the blocks its header
+declares? A Huffman walk (in C; ``_scan_entropy_py`` is its Python reference), no IDCT."""
 
 from __future__ import annotations
 

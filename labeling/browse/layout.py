@@ -169,7 +169,9 @@ class BrowseLayout:
             ),
         ]
         if thresh:
-            series.append(uplot.Series(label="2 m", stroke="#999999", width=1, dash=(4.0, 4.0)))
+            series.append(
+                uplot.Series(label="threshold", stroke="#999999", width=1, dash=(4.0, 4.0))
+            )
         if deleted:
             series.append(
                 uplot.Series(

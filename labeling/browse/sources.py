@@ -23,10 +23,10 @@ from numpy.typing import NDArray
 
 from labeling.browse.state import SequenceInfo, SequenceTrack
 from labeling.browse.state import timeline as bs_timeline
-from labeling.build.config import BuildConfig
+from labeling.build.config import BuildConfig, CollisionConfig
 from labeling.build.labels import YAW_SOURCE_COLUMNS, collision_labels, yaw_rate_labels
 from labeling.build.pipeline import make_progress
-from labeling.dataset_schema import jpeg_column
+from labeling.dataset_schema import CHARACTERISTIC_COLUMNS, jpeg_column
 from labeling.errors import BrowseError, DatasetError
 from labeling.recordings.jpegs import iter_jpegs
 from labeling.recordings.load import Acquisition, find_recordings, load_acquisition, overrides_path
@@ -37,16 +37,6 @@ from schemas.wire import IMAGE_HEIGHT, IMAGE_WIDTH
 
 MCAP_SUFFIX = ".mcap"
 MANIFEST_FILE = "manifest.json"
-_CHARACTERISTICS = (
-    "scenario",
-    "path",
-    "obstacles",
-    "behaviour",
-    "light",
-    "height_m",
-    "date",
-    "place_id",
-)
 _POSE = ("x_m", "y_m", "z_m", "yaw_deg")
 
 
@@ -154,6 +144,7 @@ class RecordingsSource:
             y_m=frames["y_m"].to_numpy(np.float64),
             z_m=frames["z_m"].to_numpy(np.float64),
             yaw_deg=frames["yaw_deg"].to_numpy(np.float64),
+            threshold_mm=float(config.collision.threshold_mm),
         )
         return _Loaded(track, images)
 
@@ -215,7 +206,7 @@ class DatasetSource:
                     "frame_seq",
                     "augmentation",
                     "split",
-                    *_CHARACTERISTICS,
+                    *CHARACTERISTIC_COLUMNS,
                 )
                 if c in self._dataset.schema.names
             ]
@@ -234,7 +225,7 @@ class DatasetSource:
         infos = []
         for acquisition_id, rows in frame.groupby("acquisition_id", sort=True):
             first = rows.iloc[0]
-            record = {c: str(first[c]) for c in _CHARACTERISTICS if c in rows}
+            record = {c: str(first[c]) for c in CHARACTERISTIC_COLUMNS if c in rows}
             splits = sorted({str(v) for v in rows["split"]}) if "split" in rows else []
             infos.append(
                 SequenceInfo(
@@ -246,6 +237,7 @@ class DatasetSource:
             )
         self._infos = tuple(infos)
         self._sessions_dir = sessions_dir if sessions_dir is not None else _manifest_dir(root)
+        self._threshold_mm = _manifest_threshold_mm(root)
         self._loaded: dict[str, _Loaded] = {}
 
     def sequences(self) -> tuple[SequenceInfo, ...]:
@@ -319,6 +311,7 @@ class DatasetSource:
             y_m=floats("y_m"),
             z_m=floats("z_m"),
             yaw_deg=floats("yaw_deg"),
+            threshold_mm=self._threshold_mm,
         )
         images = tuple(bytes(b) for b in jpeg_column(table.column("image")).to_pylist())
         return _Loaded(track, images)
@@ -329,6 +322,18 @@ def _characteristics(record: dict[str, str], source: Path) -> Characteristics:
         return Characteristics.from_metadata(record)
     except ConfigError as err:
         raise BrowseError(f"{err} in {str(source)!r}") from err
+
+
+def _manifest_threshold_mm(root: Path) -> float:
+    """The collision threshold the dataset was built with (its manifest's config), else the
+    default rule's."""
+    default = float(CollisionConfig().threshold_mm)
+    try:
+        doc = json.loads((root / MANIFEST_FILE).read_text(encoding="utf-8"))
+        value = doc["config"]["collision"]["threshold_mm"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return default
+    return float(value) if isinstance(value, int | float) else default
 
 
 def _manifest_dir(root: Path) -> Path | None:

@@ -15,6 +15,7 @@ from enum import StrEnum
 import numpy as np
 from numpy.typing import NDArray
 
+from labeling.build.config import CollisionConfig
 from schemas.acquisition import Characteristics
 from schemas.overrides import FrameEdit, Overrides
 
@@ -62,6 +63,8 @@ class SequenceTrack:
     y_m: NDArray[np.float64]
     z_m: NDArray[np.float64]
     yaw_deg: NDArray[np.float64]
+    # the collision rule's range threshold the labels were made with, drawn on the range plot
+    threshold_mm: float = CollisionConfig().threshold_mm
 
     def __len__(self) -> int:
         return int(self.frame_seq.shape[0])

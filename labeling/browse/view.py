@@ -1,15 +1,5 @@
-"""Adapter. The viser web GUI of ``dronet-collect browse``.
-
-It holds one :class:`~labeling.browse.state.BrowseState`, turns every click, drag and hotkey into
-one of that module's functions and renders the difference. viser runs ``def`` callbacks in a
-thread pool (a fast slider drag overlaps them), so every transition and every sidecar write
-happens under one lock; the sidecar is written before the new state is shown, so what the page
-shows is what is on disk. The GUI is shared: every open tab shows and drives the same state
-(one reviewer, one machine).
-
-The frame is the JPEG *as recorded*: its bytes go to the browser unchanged (no decode and
-re-encode), through the image handles' ``_data`` / ``_image_data`` props.
-"""
+"""Adapter. The viser app of ``dronet-collect browse``: one shared BrowseState, every transition
+and sidecar write under one lock, recorded JPEG bytes sent to the page unchanged."""
 
 from __future__ import annotations
 
@@ -17,12 +7,12 @@ import threading
 import time
 from typing import Any, cast
 
-import cv2
 import numpy as np
 import viser
 import viser.uplot as uplot
 from numpy.typing import NDArray
 
+from formats.jpeg import decode_gray
 from labeling.browse import state as bs
 from labeling.browse.layout import (
     FRUSTUM_SCALE_M,
@@ -36,7 +26,6 @@ from labeling.browse.sources import SequenceSource
 from labeling.errors import BrowseError
 from schemas.overrides import Overrides
 
-THRESHOLD_LINE_MM = 2000.0  # the default collision threshold, drawn on the range plot
 PLAY_POLL_S = 0.02  # the play thread's longest sleep; frames follow the recorded times
 COLLISION_COLOR = (220, 40, 40)
 
@@ -53,16 +42,18 @@ def _show_jpeg(handle: Any, jpeg: bytes, *, frustum: bool = False) -> bool:
         handle._format = "jpeg"
         setattr(handle, field, jpeg)
         return True
-    handle.image = decode_gray(jpeg)
+    handle.image = display_image(jpeg)
     return False
 
 
-def decode_gray(jpeg: bytes) -> NDArray[np.uint8]:
-    """A recorded JPEG as an ``(H, W, 3)`` uint8 array (viser rejects 2-D grayscale)."""
-    gray = cv2.imdecode(np.frombuffer(jpeg, dtype=np.uint8), cv2.IMREAD_GRAYSCALE)
-    if gray is None:
+def display_image(jpeg: bytes) -> NDArray[np.uint8]:
+    """A recorded JPEG as an ``(H, W, 3)`` uint8 array (viser rejects 2-D grayscale); blank
+    when it does not decode."""
+    try:
+        gray = decode_gray(jpeg)
+    except ValueError:
         return _blank_image()
-    return np.repeat(np.asarray(gray, dtype=np.uint8)[..., None], 3, axis=2)
+    return np.repeat(gray[..., None], 3, axis=2)
 
 
 class BrowseApp(BrowseLayout):
@@ -179,7 +170,7 @@ class BrowseApp(BrowseLayout):
         self._x_s = bs.relative_seconds(track.timeline_ns).astype(np.float32)
         self._range_f32 = track.range_mm.astype(np.float32)
         self._yaw_f32 = track.yaw_rate.astype(np.float32)
-        self._threshold = np.full(len(track), THRESHOLD_LINE_MM, dtype=np.float32)
+        self._threshold = np.full(len(track), track.threshold_mm, dtype=np.float32)
         self._state = bs.open_sequence(self._state, track, overrides)
         self._render_all()
 

@@ -37,6 +37,7 @@ import pyarrow.parquet as pq
 from formats.atomic import atomic_directory
 from labeling.build.split import SPLITS
 from labeling.dataset_schema import (
+    CHARACTERISTIC_COLUMNS,
     DATA_DIR,
     MANIFEST_FILE,
     PARTITION_KEY,
@@ -55,16 +56,6 @@ INDEX_FILE = "acquisitions.csv"
 LABEL_COLUMNS = ("filename", "label_yaw_rate", "label_collision")
 PARTITIONED_COLUMNS = (*LABEL_COLUMNS, "partition")
 _COLUMNS = ["frame_seq", "copy_index", "tick", "image", "yaw_rate", "collision"]
-_CHAR_COLUMNS = [
-    "scenario",
-    "path",
-    "obstacles",
-    "behaviour",
-    "light",
-    "height_m",
-    "place_id",
-    "date",
-]
 
 
 @dataclass(frozen=True, slots=True)
@@ -133,7 +124,11 @@ def _export_acquisition(dataset: Path, acquisition_id: str, folder: Path) -> int
             continue
         parquet = pq.ParquetFile(path)
         if characteristics is None:
-            first = parquet.read_row_group(0, columns=_CHAR_COLUMNS).slice(0, 1).to_pylist()[0]
+            first = (
+                parquet.read_row_group(0, columns=list(CHARACTERISTIC_COLUMNS))
+                .slice(0, 1)
+                .to_pylist()[0]
+            )
             characteristics = first
         for batch in parquet.iter_batches(batch_size=128, columns=_COLUMNS):
             jpegs = jpeg_column(batch.column("image")).to_pylist()
