@@ -272,6 +272,18 @@ def test_recordings_show_the_configured_rule(tmp_path: Path) -> None:
     track = open_source(tmp_path, config=config).track("acq0")
     expected = [int(f.range_status == 0 and f.range_mm < 3000) for f in acq.frames]
     assert track.collision.tolist() == expected
+    assert track.threshold_mm == 3000  # the range plot's line is the rule's threshold
+
+
+def test_a_dataset_shows_the_threshold_it_was_built_with(tmp_path: Path) -> None:
+    sessions = tmp_path / "sessions"
+    write_session(sessions, 1, n_frames=20, seed=5)
+    config = BuildConfig(collision=CollisionConfig(threshold_mm=1500))
+    build_dataset(sessions, tmp_path / "ds", config, workers=1, show_progress=False)
+    source = open_source(tmp_path / "ds")
+    acq = source.sequences()[0].acquisition_id
+    assert source.track(acq).threshold_mm == 1500
+    assert open_source(sessions).track(acq).threshold_mm == BuildConfig().collision.threshold_mm
 
 
 @pytest.mark.slow
