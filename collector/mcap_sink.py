@@ -33,6 +33,7 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from collector import __version__
 from collector.errors import RecordingError
+from formats.atomic import write_atomically as write_atomically  # recover writes through it
 from schemas import topics as topic_names
 
 PART_SUFFIX = ".part"
@@ -228,16 +229,3 @@ def _fsync_dir(directory: Path) -> None:
         os.fsync(fd)
     finally:
         os.close(fd)
-
-
-def write_atomically(path: Path, write: Callable[[IO[bytes]], None]) -> None:
-    """Write ``path`` through a temporary sibling and ``os.replace``; nothing partial remains."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with tmp.open("wb") as stream:
-            write(stream)
-            stream.flush()
-            os.fsync(stream.fileno())
-        tmp.replace(path)
-    finally:
-        tmp.unlink(missing_ok=True)

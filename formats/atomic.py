@@ -4,10 +4,13 @@ the end; on any failure (or Ctrl-C) the temp directory is removed and nothing pa
 from __future__ import annotations
 
 import contextlib
+import os
+import secrets
 import shutil
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import IO
 
 from formats.errors import OutputError
 
@@ -48,8 +51,15 @@ def atomic_directory(target: Path, *, overwrite: bool = False) -> Iterator[Path]
         raise OutputError(f"cannot move the output into {str(target)!r}: {err}") from err
 
 
-def write_text_atomic(path: Path, text: str) -> None:
-    """Temp file + os.replace, for single files."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
+def write_atomically(path: Path, write: Callable[[IO[bytes]], object]) -> None:
+    """Write ``path`` through a fresh temporary sibling, fsync, ``os.replace``: a reader sees the
+    old file or the new one, never half; nothing partial remains on failure."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp")
+    try:
+        with tmp.open("xb") as stream:
+            write(stream)
+            stream.flush()
+            os.fsync(stream.fileno())
+        tmp.replace(path)
+    finally:
+        tmp.unlink(missing_ok=True)

@@ -12,9 +12,9 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
-from collector.mcap_sink import write_atomically
 from collector.sync.match import SyncMatch
 from collector.sync.quality import SyncQuality, residuals_ms
+from formats.atomic import write_atomically
 
 
 def write_residual_histogram(

@@ -25,10 +25,11 @@ from mcap.writer import CompressionType, IndexType, Writer
 from numpy.typing import NDArray
 
 from collector.errors import RecordingError, SyncError
-from collector.mcap_sink import READ_ERRORS, write_atomically
+from collector.mcap_sink import READ_ERRORS
 from collector.sync import FrameTable, StateTable, SyncConfig
 from collector.sync.image_motion import ImageMotion
 from collector.sync.match import SyncMatch
+from formats.atomic import write_atomically
 from schemas import topics
 from schemas.json_schemas import SYNC_MATCH_FILE, load_schema
 from schemas.json_time import with_ns_times

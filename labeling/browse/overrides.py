@@ -2,10 +2,9 @@
 
 from __future__ import annotations
 
-import os
-import tempfile
 from pathlib import Path
 
+from formats.atomic import write_atomically
 from labeling.errors import BrowseError
 from schemas.errors import ConfigError
 from schemas.overrides import Overrides, dump_overrides, parse_overrides
@@ -33,18 +32,9 @@ def read_overrides(path: Path | None, acquisition_id: str) -> Overrides:
 
 def write_overrides(path: Path, overrides: Overrides) -> None:
     """Replace the sidecar atomically: a reader sees the old file or the new one, never half."""
-    text = dump_overrides(overrides)
+    data = dump_overrides(overrides).encode("utf-8")
     try:
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "w", encoding="utf-8") as tmp:
-                tmp.write(text)
-                tmp.flush()
-                os.fsync(tmp.fileno())
-            Path(tmp_name).replace(path)
-        except BaseException:
-            Path(tmp_name).unlink(missing_ok=True)
-            raise
+        write_atomically(path, lambda stream: stream.write(data))
     except OSError as err:
         raise BrowseError(
             f"cannot save overrides {str(path)!r}: {err}; check the directory is writable"
