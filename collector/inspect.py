@@ -1,8 +1,9 @@
 """Adapter. What an MCAP file holds (``dronet-collect inspect``): any MCAP file, ours or not.
 
 Reads every message once in file order (so it also works on files without a summary), never
-decoding payloads except our own ``/camera/frame`` statuses and ``/collector/log`` levels,
-which are the recording's anomalies.
+decoding payloads except our own ``/camera/frame`` statuses, ``/collector/log`` levels and the
+STM32's ``supervisor.info`` (``/stm32/flight``: the drone crashed, or locked), which are the
+recording's anomalies.
 """
 
 from __future__ import annotations
@@ -20,11 +21,13 @@ from mcap.reader import make_reader
 
 from collector.errors import RecordingError
 from collector.mcap_sink import READ_ERRORS
-from schemas.topics import CAMERA_FRAME, COLLECTOR_LOG, SCHEMA_LOG
+from schemas.topics import CAMERA_FRAME, COLLECTOR_LOG, SCHEMA_LOG, STM32_PREFIX
 
 GAP_FACTOR = 5  # an interval this many median intervals or more is a gap...
 GAP_MIN_NS = 50_000_000  # ...and at least 50 ms
 _WARNING = 3  # foxglove.Log.Level.WARNING
+# supervisor.info bits (protocols.md §4.3): each time one comes on is an anomaly
+SUPERVISOR_ANOMALIES = {0x0080: "drone: crashed", 0x0040: "drone: locked"}
 
 
 @dataclass(frozen=True, slots=True)
@@ -97,12 +100,15 @@ def inspect_stream(stream: IO[bytes], path: str) -> Inspection:
         times: dict[int, list[int]] = {}
         channels: dict[int, tuple[str, str, str]] = {}
         anomalies: Counter[str] = Counter()
+        supervisor_info = [0]  # the last supervisor.info seen
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             if channel.id not in channels:
                 name = schema.name if schema is not None else ""
                 channels[channel.id] = (channel.topic, name, channel.message_encoding)
             times.setdefault(channel.id, []).append(message.log_time)
             _count_anomaly(channel.topic, channel.message_encoding, schema, message.data, anomalies)
+            if channel.topic.startswith(STM32_PREFIX) and b'"supervisor"' in message.data:
+                _supervisor_anomaly(message.data, supervisor_info, anomalies)
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
     except READ_ERRORS as err:
         raise RecordingError(
@@ -157,6 +163,18 @@ def _count_anomaly(
         if log.level >= _WARNING:
             kind = log.message.split(":", 1)[0]
             anomalies[f"collector log: {kind}"] += 1
+
+
+def _supervisor_anomaly(data: bytes, last: list[int], anomalies: Counter[str]) -> None:
+    try:
+        info = int(json.loads(data)["supervisor"]["info"])
+    except (ValueError, KeyError, TypeError):
+        anomalies["stm32 log: unparsable supervisor.info"] += 1
+        return
+    for bit, kind in SUPERVISOR_ANOMALIES.items():
+        if info & bit and not last[0] & bit:
+            anomalies[kind] += 1
+    last[0] = info
 
 
 def inspect_file(path: Path) -> Inspection:

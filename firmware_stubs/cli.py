@@ -57,6 +57,13 @@ def emulate(
             "the process start, like a drone's clock from power-on."
         ),
     ] = False,
+    pilot: Annotated[
+        str,
+        typer.Option(
+            help="scripted: the built-in pilot flies (setpoints are ignored); remote: the drone "
+            "waits on the floor until armed and flown through the link (cflib's commander)."
+        ),
+    ] = "scripted",
     list_scenarios: Annotated[
         bool, typer.Option("--list-scenarios", help="Print the scenarios and exit.")
     ] = False,
@@ -95,6 +102,7 @@ def emulate(
         truth_dir=truth,
         faults=parse_faults(fault or []),
         start_on_connect=start_on_connect,
+        pilot=pilot,
     )
     emulator = Emulator(config)
 

@@ -26,3 +26,6 @@ class EmulatorConfig:
     # recorder's connect, not from a process start a loaded box may have delayed by seconds.
     # Off by default: a real drone's clock runs from power-on whoever listens.
     start_on_connect: bool = False
+    # "scripted": the built-in pilot flies and setpoints are ignored; "remote": the drone sits
+    # on the floor until armed and flown through the link (cflib's commander), like a real one
+    pilot: str = "scripted"

@@ -54,6 +54,9 @@ class Faults:
     gap8_reset_s: float = -1.0  # the GAP8 alone resets (mid-frame) and waits for a pulse
     wifi_kbps: float = 0.0  # link throughput: NINA's blocking send stalls the GAP8 (0 = inf)
     wifi_sigma: float = 0.0  # per-frame log-normal spread of that throughput (link quality)
+    setpoint_loss: float = 0.0  # probability that a setpoint packet never reaches the STM32
+    setpoint_dup: float = 0.0  # probability that a setpoint packet reaches it twice
+    setpoint_reorder: float = 0.0  # probability that a setpoint is held back behind the next
 
 
 FAULT_HELP: dict[str, str] = {
@@ -102,6 +105,11 @@ FAULT_HELP: dict[str, str] = {
     "wifi_kbps": "Wi-Fi throughput, kbit/s (simulated): each NINA send blocks the SPI and the "
     "GAP8 for its transfer time, so the latched tick lags more on a slow link (§4 row 12); 0 = inf",
     "wifi_sigma": "per-frame log-normal spread of wifi_kbps (link quality changes)",
+    "setpoint_loss": "probability that a setpoint packet (CRTP ports 3 and 7, host to drone) is "
+    "lost on the way (--pilot remote)",
+    "setpoint_dup": "probability that a setpoint packet reaches the STM32 twice",
+    "setpoint_reorder": "probability that a setpoint packet is held back and delivered after the "
+    "next one (the drone flies the older one last)",
 }
 
 
@@ -116,6 +124,9 @@ PROBABILITIES = (
     "soi_straddle",
     "jpeg_truncate",
     "no_eoi",
+    "setpoint_loss",
+    "setpoint_dup",
+    "setpoint_reorder",
 )
 
 

@@ -117,7 +117,7 @@ class Gap8:
         """Simulated time of the next write (or of the next capture, which makes writes)."""
         if self._pending:
             return self._pending[0].t_ns
-        return self._next_capture_ns
+        return self._next_capture_ns + self.drone.capture_lead_ns()
 
     def pop_due(self, t_ns: int, max_captures: int | None = None) -> list[Write]:
         """Every write due at or before ``t_ns``, in order; with ``max_captures``, stop after
@@ -128,7 +128,7 @@ class Gap8:
         if self._reset_pending and t_ns >= reset:
             self._reset(reset)
         while True:
-            if not self._pending and self._next_capture_ns <= t_ns:
+            if not self._pending and self._next_capture_ns + self.drone.capture_lead_ns() <= t_ns:
                 if max_captures is not None and captures >= max_captures:
                     return out
                 captures += 1

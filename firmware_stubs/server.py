@@ -31,10 +31,13 @@ from firmware_stubs.errors import EmulatorError
 from firmware_stubs.gap8 import Gap8, Gap8Config
 from firmware_stubs.nina import NinaLink, _Client
 from firmware_stubs.stm32 import LogPacket, Stm32, Stm32Config
-from firmware_stubs.truth import Truth, write_truth
+from firmware_stubs.truth import Truth, write_flight_truth, write_truth
 from firmware_stubs.world.drone import Drone
+from firmware_stubs.world.hover import RemoteFlight
 
 LOOPBACK = "127.0.0.1"
+# SO_TIMESTAMPNS (= SCM_TIMESTAMPNS, struct timespec): Python's socket module may lack the name
+SO_TIMESTAMPNS: int = getattr(socket, "SO_TIMESTAMPNS", 35 if sys.platform == "linux" else -1)
 MAX_SLEEP_S = 0.02
 LAG_WARN_NS = 200_000_000  # simulated: writes this late mean the loop could not keep up
 
@@ -52,8 +55,15 @@ class Emulator(NinaLink):
         self.config = config
         faults = config.faults
         self._boot_ns = faults.boot_ms * 1_000_000
-        self.drone = Drone(config.scenario, config.seed, faults)
-        self.stm32 = Stm32(self.drone, Stm32Config(faults.stm32_drift_ppm))
+        if config.pilot not in ("scripted", "remote"):
+            raise EmulatorError(f"--pilot must be scripted or remote, got {config.pilot!r}")
+        self.drone = Drone(config.scenario, config.seed, faults, remote=config.pilot == "remote")
+        flight = self.drone.flight
+        self.remote = flight if isinstance(flight, RemoteFlight) else None
+        self.stm32 = Stm32(self.drone, Stm32Config(faults.stm32_drift_ppm), self.remote)
+        self._uplink_rng = self.drone.streams.uplink
+        self._held_setpoint: bytes | None = None  # setpoint_reorder: waits for the next
+        self._last_arrival_ns = -(1 << 62)
         if faults.stm32_reboot_s >= 0:
             self._reboot_ns: int | None = int(faults.stm32_reboot_s * 1e9)
         else:
@@ -116,6 +126,9 @@ class Emulator(NinaLink):
                 f"cannot bind UDP {LOOPBACK}:{port!r}: {err}; pass --radio-port 0 for a free port"
             ) from err
         sock.setblocking(False)
+        with contextlib.suppress(OSError):  # the kernel stamps each arrival (Linux)
+            if SO_TIMESTAMPNS >= 0:
+                sock.setsockopt(socket.SOL_SOCKET, SO_TIMESTAMPNS, 1)
         return sock
 
     @staticmethod
@@ -178,6 +191,8 @@ class Emulator(NinaLink):
                 now = self.now_t_ns()
                 if end_t is not None and now >= end_t:
                     break
+                if self.remote is not None:
+                    self._serve_udp()  # packets that came meanwhile, before the flight steps on
                 self._tick(now)
                 deadlines = [self.gap8.next_event_ns()]
                 due = self.stm32.next_due_ns()
@@ -198,10 +213,18 @@ class Emulator(NinaLink):
                 "was too busy for this --time-scale",
                 file=sys.stderr,
             )
+        if self._held_setpoint is not None:  # held back for a next one that never came
+            self.injected["setpoints_lost"] += 1
+        if self.remote is not None:
+            self.remote.state_at(max(0, self.now_t_ns()))  # the trajectory up to the end
+            if self.remote.log.late_packets:
+                self.injected["setpoints_late"] += self.remote.log.late_packets
         if self.config.truth_dir is not None:
             write_truth(
                 self.config.truth_dir, self.truth.frames, self.truth.samples, dict(self.injected)
             )
+            if self.remote is not None:
+                write_flight_truth(self.config.truth_dir, self.remote)
         return self.truth
 
     def close(self) -> None:
@@ -305,14 +328,54 @@ class Emulator(NinaLink):
     def _serve_udp(self) -> None:
         for _ in range(256):  # drain what is queued, then let the loop run
             try:
-                data, addr = self._udp.recvfrom(2048)
+                data, ancillary, _flags, addr = self._udp.recvmsg(2048, 64)
             except (BlockingIOError, InterruptedError):
                 return
             except OSError:  # e.g. ICMP port unreachable from a client that went away
                 continue
             self._client_arrived()
-            for reply in self.stm32.handle(data, addr, self.now_t_ns(), time.monotonic_ns()):
-                self._sendto(reply, addr)
+            t_ns = self.now_t_ns() if self.remote is None else self._arrival_t_ns(ancillary)
+            for datagram in self._uplink(data):
+                for reply in self.stm32.handle(datagram, addr, t_ns, time.monotonic_ns()):
+                    self._sendto(reply, addr)
+
+    def _arrival_t_ns(self, ancillary: list[tuple[int, int, bytes]]) -> int:
+        """Simulated time the datagram reached the socket (the kernel's stamp), so a loop that
+        was descheduled for a while does not see setpoints late; never before the last one or
+        after now."""
+        now = self.now_t_ns()
+        t_ns = now
+        for level, kind, data in ancillary:
+            if level == socket.SOL_SOCKET and kind == SO_TIMESTAMPNS and len(data) >= 16:
+                sec, nsec = struct.unpack_from("qq", data)
+                mono = sec * 1_000_000_000 + nsec - (time.time_ns() - time.monotonic_ns())
+                t_ns = int((mono - self._mono0) * self.config.time_scale) - self._boot_ns
+        self._last_arrival_ns = min(now, max(self._last_arrival_ns, t_ns))
+        return self._last_arrival_ns
+
+    def _uplink(self, data: bytes) -> list[bytes]:
+        """What of one received datagram reaches the STM32 (setpoint_* faults: ports 3, 7)."""
+        faults = self.config.faults
+        if not (faults.setpoint_loss or faults.setpoint_dup or faults.setpoint_reorder):
+            return [data]
+        if not data or (data[0] >> 4) not in (3, 7):
+            return [data]
+        rng = self._uplink_rng
+        if faults.setpoint_loss > 0 and rng.random() < faults.setpoint_loss:
+            self.injected["setpoints_lost"] += 1
+            return []
+        out = [data]
+        if faults.setpoint_dup > 0 and rng.random() < faults.setpoint_dup:
+            self.injected["setpoints_duplicated"] += 1
+            out.append(data)
+        if self._held_setpoint is not None:
+            out.append(self._held_setpoint)  # the held-back one arrives after this one
+            self._held_setpoint = None
+        elif faults.setpoint_reorder > 0 and rng.random() < faults.setpoint_reorder:
+            self.injected["setpoints_reordered"] += 1
+            self._held_setpoint = data
+            return []
+        return out
 
     def _sendto(self, data: bytes, addr: tuple[str, int]) -> bool:
         """Send one datagram; True when the kernel took it.

@@ -18,6 +18,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Protocol
 
+from firmware_stubs.commander import Receipt
 from schemas.wire import (
     CRTP_PORT_LINKCTRL,
     CRTP_PORT_LOGGING,
@@ -84,6 +85,15 @@ LOG_CRC = toc_crc([(LOG_TYPE_IDS[v.log_type], v.group, v.name) for v in LOG_TOC]
 PARAM_CRC = toc_crc([(p.type_byte, p.group, p.name) for p in PARAM_TOC])
 
 
+class Commander(Protocol):
+    """Takes the setpoint path's packets (ports 3, 7, 8, 9, 13/0) at their arrival time."""
+
+    def receive(self, t_ns: int, port: int, channel: int, payload: bytes) -> Receipt | None: ...
+
+
+SETPOINT_PATH_PORTS = frozenset({3, 7, 8, 9})
+
+
 class StateSource(Protocol):
     """What the STM32 measures: log variable values and the GPIO tick at a simulated time."""
 
@@ -136,8 +146,14 @@ def _pack(fmt: str, value: float) -> bytes:
 class Stm32:
     """The CRTP state machine; :class:`firmware_stubs.server` feeds it datagrams."""
 
-    def __init__(self, source: StateSource, config: Stm32Config | None = None) -> None:
+    def __init__(
+        self,
+        source: StateSource,
+        config: Stm32Config | None = None,
+        commander: Commander | None = None,
+    ) -> None:
         self._source = source
+        self.commander = commander  # None: setpoints are ignored (the scripted pilot flies)
         self.config = config or Stm32Config()
         self.blocks: dict[int, LogBlock] = {}
         self.peer: tuple[str, int] | None = None
@@ -161,6 +177,12 @@ class Stm32:
             if channel == 1:
                 return [SOURCE_REPLY]
             return []
+        commander = self.commander
+        if commander is not None and (
+            port in SETPOINT_PATH_PORTS or (port == CRTP_PORT_PLATFORM and channel == 0)
+        ):
+            receipt = commander.receive(t_ns, port, channel, payload)
+            return [] if receipt is None else receipt.replies
         if port == CRTP_PORT_PLATFORM and channel == 1 and payload[:1] == b"\x00":
             return [b"\xd1\x00" + struct.pack("<i", PLATFORM_PROTOCOL_VERSION)]
         if port == CRTP_PORT_MEM and channel == 0 and payload[:1] == b"\x01":

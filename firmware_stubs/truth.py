@@ -13,6 +13,13 @@ STM32 counter, 32 bits; the wire carries its low 24), ``epoch`` (STM32 boot), ``
 one column per log variable by full name (``range.front``...), null where the block lacks it.
 Values are what the host decodes (after packing to the fetch type).
 
+With ``--pilot remote`` also: ``trajectory.parquet``, every 10 ms step of the flight (pose,
+world-frame velocity, attitude, thrust, ``motors_on``, supervisor ``state`` and ``info``, the
+setpoint flown ``sp_*``); ``setpoints.parquet``, every setpoint-path packet as the STM32 received
+it (``t_ns`` of arrival, port, channel, ``kind``, raw ``payload``, decoded fields, null for
+commands without a setpoint); ``events.parquet``, crashes (``detail`` = what was hit), supervisor
+state changes and motors on/off.
+
 ``faults.json``: injected fault events that reached the host, by kind (``{"tcp_rst": 1,
 "frames_jpeg_truncate": 4, "log_packets_short": 12, ...}``; see ``firmware_stubs.server``).
 """
@@ -28,6 +35,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from firmware_stubs.errors import EmulatorError
+from firmware_stubs.world.hover import RemoteFlight
 from schemas.wire import LOG_TOC, LogType
 
 
@@ -97,3 +105,75 @@ def write_truth(
         tmp.replace(directory / "faults.json")
     except OSError as err:
         raise EmulatorError(f"cannot write the ground truth to {str(directory)!r}: {err}") from err
+
+
+TRAJECTORY_SCHEMA = pa.schema(
+    [("t_ns", pa.int64())]
+    + [
+        (name, pa.float64())
+        for name in (
+            "x_m", "y_m", "z_m", "yaw_rad", "vx_mps", "vy_mps", "vz_mps", "yaw_rate_rps",
+            "roll_deg", "pitch_deg", "thrust",
+        )
+    ]
+    + [("motors_on", pa.bool_()), ("upside_down", pa.bool_()), ("state", pa.string())]
+    + [("info", pa.int32()), ("sp_kind", pa.string())]
+    + [(n, pa.float64()) for n in ("sp_vx_mps", "sp_vy_mps", "sp_z_m", "sp_yaw_rate_dps")]
+)  # fmt: skip
+_SETPOINT_FIELDS = (
+    "vx_mps", "vy_mps", "vz_mps", "z_m", "yaw_rate_dps", "roll_deg", "pitch_deg", "thrust",
+)  # fmt: skip
+SETPOINT_SCHEMA = pa.schema(
+    [("t_ns", pa.int64()), ("port", pa.int8()), ("channel", pa.int8()), ("kind", pa.string())]
+    + [("payload", pa.binary())]
+    + [(name, pa.float64()) for name in _SETPOINT_FIELDS]
+)
+EVENT_SCHEMA = pa.schema(
+    [("t_ns", pa.int64()), ("kind", pa.string()), ("detail", pa.string())]
+    + [(name, pa.float64()) for name in ("x_m", "y_m", "z_m", "speed_mps")]
+)
+
+
+def write_flight_truth(directory: Path, flight: RemoteFlight) -> None:
+    """trajectory.parquet, setpoints.parquet and events.parquet of a remote flight."""
+    steps = flight.history
+    trajectory = {
+        "t_ns": [s.t_ns for s in steps],
+        **{
+            name: [float(getattr(s, name)) for s in steps] for name in TRAJECTORY_SCHEMA.names[1:12]
+        },
+        "motors_on": [s.motors_on for s in steps],
+        "upside_down": [s.upside_down for s in steps],
+        "state": [s.state.name.lower() for s in steps],
+        "info": [s.info for s in steps],
+        "sp_kind": [s.setpoint.kind for s in steps],
+        "sp_vx_mps": [s.setpoint.vx_mps for s in steps],
+        "sp_vy_mps": [s.setpoint.vy_mps for s in steps],
+        "sp_z_m": [s.setpoint.z_m for s in steps],
+        "sp_yaw_rate_dps": [s.setpoint.yaw_rate_dps for s in steps],
+    }
+    packets = flight.log.received
+    setpoints: dict[str, list[object]] = {
+        "t_ns": [p.t_ns for p in packets],
+        "port": [p.port for p in packets],
+        "channel": [p.channel for p in packets],
+        "kind": [p.kind for p in packets],
+        "payload": [p.payload for p in packets],
+    }
+    for name in _SETPOINT_FIELDS:
+        setpoints[name] = [
+            None if p.setpoint is None else float(getattr(p.setpoint, name)) for p in packets
+        ]
+    events = flight.log.events
+    event_cols: dict[str, list[object]] = {
+        name: [getattr(e, name) for e in events] for name in EVENT_SCHEMA.names
+    }
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+        _write_atomic(
+            pa.table(trajectory, schema=TRAJECTORY_SCHEMA), directory / "trajectory.parquet"
+        )
+        _write_atomic(pa.table(setpoints, schema=SETPOINT_SCHEMA), directory / "setpoints.parquet")
+        _write_atomic(pa.table(event_cols, schema=EVENT_SCHEMA), directory / "events.parquet")
+    except OSError as err:
+        raise EmulatorError(f"cannot write the flight truth to {str(directory)!r}: {err}") from err

@@ -121,6 +121,13 @@ LOG_TOC: Final[tuple[LogVariable, ...]] = (
     LogVariable("stabilizer", "pitch", LogType.FLOAT, "deg"),
     LogVariable("stabilizer", "yaw", LogType.FLOAT, "deg"),
     LogVariable("stabilizer", "thrust", LogType.FLOAT, "PWM"),
+    LogVariable("supervisor", "info", LogType.UINT16, "bits"),  # bit 4 flying, 6 locked, 7 crashed
+    LogVariable("ctrltarget", "vx", LogType.FLOAT, "m/s"),  # the setpoint flown (hover: body frame)
+    LogVariable("ctrltarget", "vy", LogType.FLOAT, "m/s"),
+    LogVariable("ctrltarget", "z", LogType.FLOAT, "m"),
+    LogVariable("stateEstimate", "vx", LogType.FLOAT, "m/s"),  # world frame
+    LogVariable("stateEstimate", "vy", LogType.FLOAT, "m/s"),
+    LogVariable("stateEstimate", "vz", LogType.FLOAT, "m/s"),
 )
 
 
@@ -138,7 +145,8 @@ class LogBlockSpec:
 
 
 # The blocks the collector starts by default. Each fits the 26-byte limit; "range" carries the
-# label inputs, "state" the pose, "attitude" the rest at a lower rate.
+# label inputs, "state" the pose, "attitude" the rest at a lower rate, "flight" the supervisor's
+# state (armed, flying, crashed, locked) and the velocity setpoint against the estimate.
 LOG_BLOCKS: Final[tuple[LogBlockSpec, ...]] = (
     LogBlockSpec(
         "range",
@@ -166,6 +174,19 @@ LOG_BLOCKS: Final[tuple[LogBlockSpec, ...]] = (
         "attitude",
         50,
         ("stabilizer.roll", "stabilizer.pitch", "stabilizer.yaw", "stabilizer.thrust"),
+    ),
+    LogBlockSpec(
+        "flight",
+        50,
+        (
+            "supervisor.info",
+            "ctrltarget.vx",
+            "ctrltarget.vy",
+            "ctrltarget.z",
+            "stateEstimate.vx",
+            "stateEstimate.vy",
+            "stateEstimate.vz",
+        ),
     ),
 )
 

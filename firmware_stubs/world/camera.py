@@ -67,6 +67,7 @@ class Pose:
     z_m: float
     yaw_rad: float
     yaw_rate_rps: float
+    upside_down: bool = False  # lying on its back: the same view turned by 180°
 
 
 @dataclass(frozen=True, slots=True)
@@ -261,6 +262,8 @@ class Camera:
         self._log_gain += AE_RATE * (np.log(AE_TARGET) - np.log(max(mean, 1e-3)))
         self._log_gain = float(np.clip(self._log_gain, np.log(1 / 16), np.log(7.5)))
         image = RESPONSE_LUT[(linear * (LUT_SIZE - 1)).astype(np.int32)]
+        if pose.upside_down:
+            image = np.ascontiguousarray(image[::-1, ::-1])
         return Capture(image, exposure_ns, analog, mean)
 
 

@@ -15,12 +15,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from firmware_stubs.clock import ClockConfig, TickClock
+from firmware_stubs.commander import FlightControl
 from firmware_stubs.faults import Faults
 from firmware_stubs.world.camera import Camera, Pose
 from firmware_stubs.world.flight import Flight
+from firmware_stubs.world.hover import HoverState, RemoteFlight
 from firmware_stubs.world.scenarios import FloorPlan, build_floor_plan
 from firmware_stubs.world.tof import Tof
 from firmware_stubs.world.world import range_ahead_m
+
+SCRIPTED_INFO = 0x021A  # supervisor.info: armed, can fly, flying, high-level trajectory finished
 
 
 @dataclass(frozen=True, slots=True)
@@ -33,6 +37,7 @@ class Streams:
     gap8: np.random.Generator
     radio: np.random.Generator
     link: np.random.Generator  # TCP-side faults
+    uplink: np.random.Generator  # setpoint-path faults (host -> STM32)
     tof_seed: int
     camera_seed: int
 
@@ -40,7 +45,7 @@ class Streams:
 def spawn_streams(scenario: str, seed: int) -> Streams:
     """The RNG streams for ``(scenario, seed)``: same inputs, same streams, on any machine."""
     root = np.random.SeedSequence([seed, zlib.crc32(scenario.encode())])
-    children = root.spawn(8)
+    children = root.spawn(9)  # a 9th child leaves the first 8 as they were
     gens = [np.random.default_rng(c) for c in children[:5]]
     return Streams(
         plan=gens[0],
@@ -49,6 +54,7 @@ def spawn_streams(scenario: str, seed: int) -> Streams:
         gap8=gens[3],
         radio=gens[4],
         link=np.random.default_rng(children[7]),
+        uplink=np.random.default_rng(children[8]),
         tof_seed=int(children[5].generate_state(1)[0]),
         camera_seed=int(children[6].generate_state(1)[0]),
     )
@@ -57,12 +63,24 @@ def spawn_streams(scenario: str, seed: int) -> Streams:
 class Drone:
     """The emulated hardware's physical side (no I/O)."""
 
-    def __init__(self, scenario: str, seed: int, faults: Faults) -> None:
+    def __init__(self, scenario: str, seed: int, faults: Faults, *, remote: bool = False) -> None:
         self.scenario = scenario
         self.seed = seed
         self.streams = spawn_streams(scenario, seed)
         self.plan: FloorPlan = build_floor_plan(scenario, self.streams.plan)
-        self.flight = Flight(self.plan, self.streams.flight)
+        # scripted: the built-in pilot flies; remote: only the link's setpoints do
+        self.flight: Flight | RemoteFlight = (
+            RemoteFlight(
+                self.plan,
+                self.streams.flight,
+                FlightControl(),
+                reboot_at_ns=round(faults.stm32_reboot_s * 1e9)
+                if faults.stm32_reboot_s >= 0
+                else -1,
+            )
+            if remote
+            else Flight(self.plan, self.streams.flight)
+        )
         self.tof = Tof(self._true_range_m, self.streams.tof_seed)
         self.camera = Camera(self.plan.world, self.streams.camera_seed)
         self.faults = faults
@@ -89,7 +107,15 @@ class Drone:
 
     def pose_at(self, t_ns: int) -> Pose:
         s = self.flight.state_at(t_ns)
-        return Pose(s.x_m, s.y_m, s.z_m, s.yaw_rad, s.yaw_rate_rps)
+        upside_down = isinstance(s, HoverState) and s.upside_down
+        return Pose(s.x_m, s.y_m, s.z_m, s.yaw_rad, s.yaw_rate_rps, upside_down)
+
+    def capture_lead_ns(self) -> int:
+        """How long after a capture's start the GAP8 may take it: a remote flight is only known
+        up to now, so a frame is rendered once its mid-exposure has passed."""
+        if isinstance(self.flight, RemoteFlight):
+            return self.camera.next_exposure_ns() // 2
+        return 0
 
     def log_values(self, t_ns: int) -> dict[str, float]:
         """Every log TOC variable at ``t_ns`` (the STM32's view: held ToF, estimated state)."""
@@ -114,6 +140,20 @@ class Drone:
             "stabilizer.yaw": yaw_deg,
             "stabilizer.thrust": s.thrust,
         }
+        if isinstance(s, HoverState):
+            sp = s.setpoint
+            values["supervisor.info"] = s.info
+            values["ctrltarget.vx"], values["ctrltarget.vy"] = sp.vx_mps, sp.vy_mps
+            values["ctrltarget.z"] = sp.z_m
+            values["stateEstimate.vx"], values["stateEstimate.vy"] = s.vx_mps, s.vy_mps
+            values["stateEstimate.vz"] = s.vz_mps
+        else:  # the scripted pilot: armed and flying hover setpoints, planner idle
+            values["supervisor.info"] = SCRIPTED_INFO
+            values["ctrltarget.vx"], values["ctrltarget.vy"] = s.speed_cmd_mps, 0.0
+            values["ctrltarget.z"] = self.plan.characteristics.height_m
+            values["stateEstimate.vx"] = s.speed_mps * math.cos(s.yaw_rad)
+            values["stateEstimate.vy"] = s.speed_mps * math.sin(s.yaw_rad)
+            values["stateEstimate.vz"] = 0.0
         self._last_values = (t_ns, values)
         return values
 

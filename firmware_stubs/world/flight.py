@@ -70,6 +70,7 @@ class FlightState:
     pitch_deg: float
     thrust: float
     vbat_v: float
+    speed_cmd_mps: float = 0.0  # the pilot's forward-speed command
 
     @property
     def yaw_rate_cmd_dps(self) -> float:
@@ -208,6 +209,7 @@ class Flight:
                 pitch_deg=math.degrees(math.atan(accel / 9.81)) + 4.0 * self._v,
                 thrust=36_000.0 + 1_500.0 * abs(self._v) + float(self._rng.normal(0, 150)),
                 vbat_v=4.15 - 0.0012 * (t_ns * 1e-9) + float(self._rng.normal(0, 0.004)),
+                speed_cmd_mps=self._v_cmd,
             )
         )
 

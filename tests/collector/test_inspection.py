@@ -81,3 +81,34 @@ def test_cli_inspect_of_a_broken_file_is_one_line_and_suggests_recover(tmp_path:
     result = runner.invoke(app, ["inspect", str(path)])
     assert result.exit_code == 2
     assert result.output.count("\n") == 1 and "dronet-collect recover" in result.output
+
+
+def test_a_crash_in_the_flight_block_is_an_anomaly() -> None:
+    from collector.camera.frame import DecoderCounters
+    from collector.mcap_sink import McapSink
+    from collector.radio import RadioSample
+    from collector.session import RecordConfig, RecordingSession
+    from tests.collector.mcap_samples import T0_NS, FakeClock, events
+
+    stream = io.BytesIO()
+    clock = FakeClock()
+    config = RecordConfig("udp://127.0.0.1:1", "tcp://127.0.0.1:1", Path(), name="crash")
+    sink = McapSink(stream, clock_ns=clock)
+    session = RecordingSession(sink, config, None, DecoderCounters)
+    flying, crashed, locked = 0x021A, 0x02A8, 0x0260  # supervisor.info as the firmware sets it
+    infos = [flying] * 10 + [crashed] * 5 + [flying] * 3 + [crashed] * 2 + [locked]
+    flight = [
+        (
+            T0_NS + 3 + k * 50_000_000,
+            RadioSample("flight", k, {"supervisor.info": info, "ctrltarget.vx": 0.0}, 0),
+        )
+        for k, info in enumerate(infos)
+    ]
+    for t_ns, event in sorted([*events(1.0), *flight], key=lambda pair: pair[0]):
+        clock.now_ns = t_ns - T0_NS
+        if isinstance(event, RadioSample) and event.block == "flight":
+            event = RadioSample(event.block, event.tick_raw, event.values, t_ns)
+        session.handle(event)  # type: ignore[arg-type]
+    sink.finish()
+    result = inspect_stream(stream, "crash.mcap")
+    assert result.anomalies == {"drone: crashed": 2, "drone: locked": 1}
