@@ -234,6 +234,14 @@ class RadioClient:
         self._thread = threading.Thread(target=self._supervise, name="radio", daemon=True)
         self._thread.start()
 
+    def commander_link(self) -> tuple[int, Crazyflie] | None:
+        """The live link for sending setpoints: (connect count, its ``Crazyflie``), or None
+        while there is none. The count changes on every reconnect, so a pilot can tell."""
+        link = self._link
+        if link is None or link.ended.is_set():
+            return None
+        return self.connects, link.cf
+
     def close(self) -> None:
         self._stop.set()
         if self._thread is not None:

@@ -16,6 +16,7 @@ from schemas.wire import LOG_TOC, LogBlockSpec, LogType
 
 CAMERA_FRAME_FILE = "CameraFrame.json"
 SYNC_MATCH_FILE = "SyncMatch.json"
+PILOT_SETPOINT_FILE = "PilotSetpoint.json"
 OVERRIDES_FILE = "Overrides.json"
 
 _JSON_TYPES = {

@@ -19,6 +19,7 @@ STM32_PREFIX: Final = "/stm32/"  # + LogConfig name, dronet.LogBlock.<name> (jso
 STM32_POSE: Final = "/stm32/pose"  # foxglove.FrameTransform (protobuf), world -> drone
 SYNC_MATCH: Final = "/sync/match"  # dronet.SyncMatch (jsonschema)
 COLLECTOR_LOG: Final = "/collector/log"  # foxglove.Log (protobuf)
+PILOT_SETPOINT: Final = "/pilot/setpoint"  # dronet.PilotSetpoint (jsonschema), log_time = send
 
 # ------------------------------------------------------------------------------- schema names
 SCHEMA_COMPRESSED_IMAGE: Final = "foxglove.CompressedImage"
@@ -27,6 +28,7 @@ SCHEMA_LOG: Final = "foxglove.Log"
 SCHEMA_CAMERA_FRAME: Final = "dronet.CameraFrame"
 SCHEMA_LOG_BLOCK_PREFIX: Final = "dronet.LogBlock."  # + LogConfig name
 SCHEMA_SYNC_MATCH: Final = "dronet.SyncMatch"
+SCHEMA_PILOT_SETPOINT: Final = "dronet.PilotSetpoint"
 
 # ------------------------------------------------------------------------ frame ids (Foxglove)
 FRAME_WORLD: Final = "world"

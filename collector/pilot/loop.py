@@ -158,6 +158,7 @@ class SetpointLoop:
                 now = self._clock_ns()
                 if self._stop_reason is not None and not killed:
                     killed = True
+                    self._wake.clear()
                     step = self.safety.kill(self._device_ns(now), self._stop_reason)
                     controls = Controls()
                 else:
@@ -214,7 +215,7 @@ class SetpointLoop:
 
 
 def describe(command: Command) -> dict[str, Any]:
-    """The JSON fields of one command (``/pilot/setpoint``)."""
+    """The command's fields of a ``/pilot/setpoint`` message."""
     if isinstance(command, ArmRequest):
         return {"kind": "arm" if command.arm else "disarm"}
     out: dict[str, Any] = {"kind": command.kind.value}
@@ -235,6 +236,25 @@ def describe(command: Command) -> dict[str, Any]:
     return out
 
 
+def setpoint_message(sent: SentSetpoint) -> dict[str, Any]:
+    """The ``/pilot/setpoint`` message of one sent command (schemas/json/PilotSetpoint.json)."""
+    c = sent.controls
+    return {
+        "seq": sent.seq,
+        "host_send_ns": sent.host_send_ns,
+        **describe(sent.command),
+        "phase": sent.phase.value,
+        "source": sent.source,
+        "stick": {
+            "yaw": c.yaw,
+            "pitch": c.pitch,
+            "roll": c.roll,
+            "thrust": c.thrust,
+            "connected": c.connected,
+        },
+    }
+
+
 __all__ = [
     "RATE_HZ",
     "CflibLink",
@@ -245,4 +265,5 @@ __all__ = [
     "SetpointLoop",
     "describe",
     "send_command",
+    "setpoint_message",
 ]

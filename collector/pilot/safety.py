@@ -168,17 +168,18 @@ class FlightSafety:
         if self._stop_until_ns is not None:
             return self._stop_sequence(now_ns)
         if Button.ARM in pressed:
-            if phase in (FlightPhase.DISARMED, FlightPhase.KILLED):
+            # landed: the firmware disarms by itself a few seconds later, so arm again to fly
+            if phase in (FlightPhase.DISARMED, FlightPhase.KILLED, FlightPhase.LANDED):
                 return self._arm(generation, events)
-            if phase in (FlightPhase.ARMED, FlightPhase.LANDED):
+            if phase is FlightPhase.ARMED:
                 self.phase = FlightPhase.DISARMED
                 events.append(PilotEvent("info", "pilot: disarmed"))
                 return [ArmRequest(False)]
-        if phase in (FlightPhase.ARMED, FlightPhase.LANDED):
+        if phase is FlightPhase.ARMED:
             if Button.TAKEOFF in pressed:
                 return self._take_off(events)
             return []
-        if phase in (FlightPhase.DISARMED, FlightPhase.KILLED):
+        if phase in (FlightPhase.DISARMED, FlightPhase.KILLED, FlightPhase.LANDED):
             if Button.TAKEOFF in pressed:
                 events.append(PilotEvent("warning", "pilot: take-off ignored: arm first"))
             return []

@@ -89,6 +89,11 @@ def test_arm_take_off_fly_land() -> None:
     assert f.phase() is FlightPhase.LANDED
     assert landing[-1] == NOTIFY_STOP and STOP in landing
     assert f.run(1.0) == []
+    # landed: the firmware disarms on its own, so flying again takes a new arm
+    assert f.press(Button.TAKEOFF) == [] and f.phase() is FlightPhase.LANDED
+    assert f.press(Button.ARM)[0] == ArmRequest(True)
+    f.press(Button.TAKEOFF)
+    assert f.phase() is FlightPhase.TAKING_OFF
 
 
 def test_kill_button_at_any_phase_stops_then_notifies_then_disarms() -> None:
