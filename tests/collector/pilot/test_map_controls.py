@@ -75,7 +75,7 @@ def test_map_a_pad_by_answering_the_prompts(tmp_path: Path) -> None:
 def test_nothing_moves_is_a_clear_error() -> None:
     pad = VirtualPad()
     try:
-        with pytest.raises(PilotError, match="no stick moved within 0.5 s"):
+        with pytest.raises(PilotError, match=r"no stick moved within 0\.5 s"):
             map_controls(device="Virtual", prompt=lambda _text: None, timeout_s=0.5)
     finally:
         pad.detach()

@@ -70,7 +70,7 @@ def test_setpoints_cross_the_link_as_cflib_packs_them(emulator: Emulator) -> Non
         capture.close()
     wire = capture.commands()
     # cflib's close_link sends one zero RPYT setpoint of its own, last
-    assert wire[-1].kind == "rpyt" and wire[-1].values == (0.0, 0.0, 0.0, 0)
+    assert wire[-1].kind == "rpyt" and list(wire[-1].values) == [0.0, 0.0, 0.0, 0.0]
     wire = wire[:-1]
     kinds = [c.kind for c in wire]
     assert kinds[0] == "arm" and kinds[1] == "rpyt"  # the zero setpoint unlocks the thrust
