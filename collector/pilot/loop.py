@@ -133,11 +133,15 @@ class SetpointLoop:
     def start(self) -> None:
         self._thread.start()
 
-    def stop(self, reason: str) -> None:
-        """Kill (the safety layer's stop sequence), then end the thread. Idempotent."""
+    def request_stop(self, reason: str) -> None:
+        """Start the kill at the next period, now (never blocks: fine in a signal handler)."""
         if self._stop_reason is None:
             self._stop_reason = reason
         self._wake.set()
+
+    def stop(self, reason: str) -> None:
+        """Kill (the safety layer's stop sequence), then end the thread. Idempotent."""
+        self.request_stop(reason)
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=STOP_JOIN_S)
 
