@@ -12,6 +12,7 @@ import typer
 
 from collector.errors import RecordingError
 from collector.metadata import build_metadata
+from schemas import topics
 from schemas.wire import DEFAULT_CAMERA_URI, DEFAULT_RADIO_URI, REAL_CAMERA_URI, REAL_RADIO_URI
 
 EXIT_LOST = 3
@@ -54,8 +55,23 @@ def record_command(
     connect_timeout: Annotated[
         float, typer.Option(min=0.1, help="Seconds to wait for each link to answer.")
     ] = 10.0,
+    pilot: Annotated[
+        str,
+        typer.Option(
+            help="Who flies: none (someone else, e.g. cfclient), gamepad (SDL2), keyboard (this "
+            "terminal), autopilot (from the ToF and camera; a test mode on a real drone). "
+            "Kill: the kill button / space, or Ctrl-C."
+        ),
+    ] = "none",
+    pilot_config: Annotated[
+        Path | None,
+        typer.Option(
+            exists=True, dir_okay=False, help="Gamepad mapping TOML (`map-controls` writes one)."
+        ),
+    ] = None,
 ) -> None:
     """Record one acquisition from the drone (or `emulate`) into OUT/NAME.mcap."""
+    from collector.pilot.run import AUTOPILOT_ON_A_DRONE, PilotKind, pilot_settings
     from collector.recorder import record
     from collector.session import RecordConfig  # cflib, mcap: only when recording
     from collector.sync.online import recorder_matcher
@@ -68,6 +84,18 @@ def record_command(
     metadata = build_metadata(
         meta or [], toml_text, source=str(meta_file), today=now.date().isoformat()
     )
+    settings = pilot_settings(
+        pilot,
+        mapping_toml=pilot_config.read_text() if pilot_config is not None else None,
+        mapping_source=str(pilot_config),
+        metadata=metadata,
+    )
+    if settings is not None and settings.kind is PilotKind.AUTOPILOT:
+        if not radio.startswith("udp://"):
+            typer.echo(f"dronet-collect: warning: {AUTOPILOT_ON_A_DRONE}", err=True)
+        acquisition = metadata.get(topics.META_ACQUISITION, {})
+        if not acquisition.get("pilot"):
+            metadata = {**metadata, topics.META_ACQUISITION: {**acquisition, "pilot": "autopilot"}}
     config = RecordConfig(
         radio_uri=radio,
         camera_uri=camera,
@@ -76,6 +104,7 @@ def record_command(
         duration_s=duration,
         connect_timeout_s=connect_timeout,
         metadata=metadata,
+        pilot=settings,
     )
     result = record(config, matcher=recorder_matcher(config.blocks, config.metadata))
     typer.echo(result.summary_line())
@@ -126,3 +155,28 @@ def recover_command(
     typer.echo("\n".join(report.summary_lines()))
     if report.lost_anything:
         raise typer.Exit(EXIT_LOST)
+
+
+@app.command("map-controls")
+def map_controls_command(
+    out: Annotated[Path, typer.Option("--out", help="The mapping TOML to write.")],
+    device: Annotated[
+        str, typer.Option(help="Part of the gamepad's name (default: the first one SDL sees).")
+    ] = "",
+    joystick: Annotated[
+        bool,
+        typer.Option(
+            "--joystick", help="Map raw joystick indices even if SDL knows the pad's layout."
+        ),
+    ] = False,
+    timeout: Annotated[float, typer.Option(min=1.0, help="Seconds to wait at each prompt.")] = 30.0,
+) -> None:
+    """Map a new gamepad: move each stick and press each button when asked; writes OUT, for
+    `record --pilot gamepad --pilot-config OUT`."""
+    from collector.pilot.map_controls import map_controls, write_mapping
+
+    mapping = map_controls(
+        device=device, joystick=joystick, prompt=lambda text: typer.echo(text), timeout_s=timeout
+    )
+    write_mapping(out, mapping)
+    typer.echo(f"wrote {out}")

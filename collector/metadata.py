@@ -15,10 +15,14 @@ from dataclasses import fields
 from collector.errors import RecordingError
 from schemas.acquisition import Characteristics
 from schemas.errors import ConfigError
-from schemas.topics import META_ACQUISITION, META_COLLECTOR, META_SYNC
+from schemas.topics import META_ACQUISITION, META_COLLECTOR, META_PILOT, META_SYNC
 
 _KNOWN = tuple(f.name for f in fields(Characteristics))
-_RESERVED = (META_COLLECTOR, META_SYNC)  # written by the recorder and the matcher
+_RESERVED = (
+    META_COLLECTOR,
+    META_SYNC,
+    META_PILOT,
+)  # written by the recorder, the matcher, the pilot
 
 
 def _scalar(value: object, where: str) -> str:

@@ -15,7 +15,7 @@ import queue
 import signal
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
 
@@ -25,11 +25,12 @@ from rich.text import Text
 
 from collector import __version__
 from collector.camera.client import CameraClient
-from collector.camera.frame import DecoderCounters
+from collector.camera.frame import DecodedFrame, DecoderCounters, FrameStatus
 from collector.errors import RecordingError
 from collector.matching import OnlineMatcher
 from collector.mcap_sink import PART_SUFFIX, McapSink, PartFile
-from collector.radio import RadioClient
+from collector.pilot.run import PilotKind, PilotRun
+from collector.radio import RadioClient, RadioSample
 from collector.session import (
     CAMERA_PROTOCOL,
     LogEvent,
@@ -40,16 +41,23 @@ from collector.session import (
 )
 from schemas import topics
 
+_SIGNAL_NAMES = {signal.SIGINT: "Ctrl-C (SIGINT)", signal.SIGTERM: "SIGTERM"}
+
 
 @contextmanager
-def _stop_on_signals(stop: threading.Event) -> Iterator[None]:
-    """SIGINT and SIGTERM set ``stop`` (only possible from the main thread)."""
+def _stop_on_signals(
+    stop: threading.Event, on_signal: Callable[[str], None] | None = None
+) -> Iterator[None]:
+    """SIGINT and SIGTERM set ``stop`` and call ``on_signal`` with the signal's name (the pilot
+    kills at once; only possible from the main thread)."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
 
-    def handler(_signum: int, _frame: FrameType | None) -> None:
+    def handler(signum: int, _frame: FrameType | None) -> None:
         stop.set()
+        if on_signal is not None:
+            on_signal(_SIGNAL_NAMES.get(signal.Signals(signum), f"signal {signum}"))
 
     previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -145,21 +153,43 @@ def record(
         connect_timeout_s=config.connect_timeout_s,
         stall_timeout_s=config.stall_timeout_s,
     )
+    pilot = None
+    if config.pilot is not None and config.pilot.kind is not PilotKind.NONE:
+        pilot = PilotRun(config.pilot, on_sent=events.put, on_event=on_event)
+    exit_reason = "recorder exit"
     try:
-        with _stop_on_signals(stop):
+        if pilot is not None:
+            pilot.prepare()  # no gamepad, no terminal: fail before connecting
+        with _stop_on_signals(stop, pilot.request_stop if pilot is not None else None):
             radio.connect(cancel=stop)
             camera.connect(cancel=stop)
+            if pilot is not None:
+                pilot.start(radio.commander_link)
             try:
-                return _run(config, radio, camera, events, matcher, stop, console)
+                return _run(config, radio, camera, events, matcher, stop, console, pilot)
             except OSError as err:  # the disk filled up (or went away) while recording
+                exit_reason = f"recorder exit ({err.strerror or err})"
                 part = config.path.with_name(config.path.name + PART_SUFFIX)
                 raise RecordingError(
                     f"cannot write {str(part)!r} ({err.strerror or err}); free some space, then "
                     f"salvage what was written with `dronet-collect recover {part}`"
                 ) from err
+            except BaseException as err:
+                exit_reason = f"recorder exit ({type(err).__name__})"
+                raise
     finally:
+        if pilot is not None:
+            pilot.stop(exit_reason)  # the stop sequence goes out before the link closes
         camera.close()
         radio.close()
+
+
+def _observe(pilot: PilotRun, event: object) -> None:
+    """What the drone senses, for a pilot that flies from it (the autopilot)."""
+    if isinstance(event, RadioSample):
+        pilot.observe_sample(event.values, time.monotonic_ns())
+    elif isinstance(event, DecodedFrame) and event.status is FrameStatus.OK:
+        pilot.observe_frame(event.jpeg, time.monotonic_ns())
 
 
 def _run(
@@ -170,6 +200,7 @@ def _run(
     matcher: OnlineMatcher | None,
     stop: threading.Event,
     console: Console | None,
+    pilot: PilotRun | None = None,
 ) -> RecordResult:
     part = PartFile(config.path)
     sink = McapSink(
@@ -180,6 +211,8 @@ def _run(
     for name, record_ in config.metadata.items():
         sink.add_metadata(name, record_)
     sink.add_metadata(topics.META_COLLECTOR, _collector_metadata(config, started_ns))
+    if pilot is not None:
+        sink.add_metadata(topics.META_PILOT, pilot.metadata())
     start_s = time.monotonic()
     console = console or Console(stderr=True)
     with _Progress(console, config.duration_s) as progress:
@@ -189,9 +222,12 @@ def _run(
             if config.duration_s is not None and elapsed >= config.duration_s:
                 break
             try:
-                session.handle(events.get(timeout=0.05))
+                event = events.get(timeout=0.05)
                 while True:
-                    session.handle(events.get_nowait())
+                    session.handle(event)
+                    if pilot is not None:
+                        _observe(pilot, event)
+                    event = events.get_nowait()
             except queue.Empty:
                 pass
             sink.maybe_flush()
@@ -201,6 +237,9 @@ def _run(
                 )
                 next_draw = elapsed + 0.25
     seconds = time.monotonic() - start_s
+    if pilot is not None:  # kill and let the stop sequence out while the link is still up
+        reason = "recorder exit (--duration reached)" if not stop.is_set() else "recorder exit"
+        pilot.stop(reason)
     camera.close()
     radio.close()
     while True:  # what the clients delivered before they stopped
@@ -236,4 +275,5 @@ def _run(
         camera=counters,
         radio_losses=radio.losses,
         camera_losses=camera.losses,
+        setpoints=session.setpoints,
     )

@@ -16,6 +16,8 @@ from collector.camera.frame import DecodedFrame, DecoderCounters, FrameStatus
 from collector.matching import FrameEvent, MatchMessage, OnlineMatcher, StateSample
 from collector.mcap_sink import DEFAULT_FLUSH_INTERVAL_NS, McapSink
 from collector.messages import LogLevel, tick_time_ns
+from collector.pilot.loop import SentSetpoint, setpoint_message
+from collector.pilot.run import PilotSettings
 from collector.radio import RadioSample
 from collector.sync.model import RANGE_VAR
 from collector.sync.quality import TickRateMeter, time_scale_problem
@@ -23,6 +25,7 @@ from collector.sync.ticks import TickUnwrapper
 from schemas import topics
 from schemas.json_schemas import (
     CAMERA_FRAME_FILE,
+    PILOT_SETPOINT_FILE,
     SYNC_MATCH_FILE,
     load_schema,
     log_block_json_schema,
@@ -50,6 +53,7 @@ class RecordConfig:
     metadata: Mapping[str, Mapping[str, str]] = field(default_factory=dict)  # name -> record
     blocks: tuple[LogBlockSpec, ...] = LOG_BLOCKS
     flush_interval_ns: int = DEFAULT_FLUSH_INTERVAL_NS  # chunk age bound = crash loss bound
+    pilot: PilotSettings | None = None  # None: someone else flies (--pilot none)
 
     @property
     def path(self) -> Path:
@@ -67,15 +71,17 @@ class RecordResult:
     camera: DecoderCounters
     radio_losses: int
     camera_losses: int
+    setpoints: int = 0  # /pilot/setpoint messages
 
     def summary_line(self) -> str:
         c = self.camera
+        pilot = f"; {self.setpoints} setpoints sent" if self.setpoints else ""
         return (
             f"wrote {self.path} ({self.seconds:.1f} s): {self.images} images, {self.frames} "
             f"frames, {self.samples} log samples, {self.matches} matches; anomalies "
             f"{c.anomalies} (truncated {c.truncated}, undecodable {c.undecodable}, phantom SOI "
             f"{c.phantom_soi}, duplicate tick {c.duplicate_tick}, gaps {c.gaps}); link losses "
-            f"radio {self.radio_losses}, camera {self.camera_losses}"
+            f"radio {self.radio_losses}, camera {self.camera_losses}{pilot}"
         )
 
 
@@ -86,7 +92,7 @@ class LogEvent:
     host_ns: int
 
 
-_Event = RadioSample | DecodedFrame | LogEvent
+_Event = RadioSample | DecodedFrame | LogEvent | SentSetpoint
 
 
 class RecordingSession:
@@ -108,7 +114,7 @@ class RecordingSession:
         self.rate_block = next((b.name for b in config.blocks if RANGE_VAR in b.variables), None)
         self.rate = TickRateMeter()
         self.rate_checked = False
-        self.frames = self.images = self.samples = self.matches = 0
+        self.frames = self.images = self.samples = self.matches = self.setpoints = 0
         self.camera_epoch = 0
         self.last_counters = DecoderCounters()
         sink.add_protobuf_channel(topics.CAMERA_IMAGE, CompressedImage)
@@ -126,14 +132,28 @@ class RecordingSession:
             topics.SYNC_MATCH, topics.SCHEMA_SYNC_MATCH, load_schema(SYNC_MATCH_FILE)
         )
         sink.add_protobuf_channel(topics.COLLECTOR_LOG, Log)
+        if config.pilot is not None:
+            sink.add_json_channel(
+                topics.PILOT_SETPOINT,
+                topics.SCHEMA_PILOT_SETPOINT,
+                load_schema(PILOT_SETPOINT_FILE),
+            )
 
     def handle(self, event: _Event) -> None:
         if isinstance(event, RadioSample):
             self._sample(event)
         elif isinstance(event, DecodedFrame):
             self._frame(event)
+        elif isinstance(event, SentSetpoint):
+            self._setpoint(event)
         else:
             self.log(event.level, event.text, event.host_ns)
+
+    def _setpoint(self, sent: SentSetpoint) -> None:
+        t_ns = sent.host_send_ns
+        body = messages.to_json(setpoint_message(sent))
+        self.sink.write(topics.PILOT_SETPOINT, body, log_time_ns=t_ns, publish_time_ns=t_ns)
+        self.setpoints += 1
 
     def log(self, level: str, text: str, host_ns: int | None = None) -> None:
         t_ns = time.time_ns() if host_ns is None else host_ns

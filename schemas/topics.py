@@ -40,6 +40,7 @@ META_ACQUISITION: Final = "acquisition"  # characteristics, see schemas.acquisit
 META_COLLECTOR: Final = "collector"  # version, URIs, log config, camera protocol
 META_SYNC: Final = "sync"  # tick period, drift, latency, epochs
 META_EMULATOR: Final = "emulator"  # seed, scenario; only when emulated
+META_PILOT: Final = "pilot"  # source, rate, mapping; only when the collector flies
 
 
 def log_block_topic(block_name: str) -> str:

@@ -8,8 +8,8 @@ recording fails at once); :meth:`start` begins sending once the radio is connect
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from typing import Any
 
@@ -18,7 +18,7 @@ from collector.pilot.errors import PilotError
 from collector.pilot.gamepad import GamepadPilot
 from collector.pilot.keys import HELP
 from collector.pilot.loop import RATE_HZ, CflibLink, SentSetpoint, SetpointLoop
-from collector.pilot.mapping import DEFAULT_MAPPING, PilotMapping, mapping_to_toml
+from collector.pilot.mapping import DEFAULT_MAPPING, PilotMapping, mapping_to_toml, parse_mapping
 from collector.pilot.safety import FlightSafety
 from collector.pilot.sources import KeySource, PilotSource, TerminalKeyboard
 
@@ -40,6 +40,50 @@ class PilotSettings:
 
 
 Provider = Callable[[], tuple[int, Any] | None]
+AUTOPILOT_ON_A_DRONE = (
+    "TEST MODE: the autopilot flies a real drone from its front ToF and camera alone; it can "
+    "hit things. Keep Ctrl-C at hand (it kills the motors)."
+)
+
+
+def pilot_settings(
+    kind: str,
+    *,
+    mapping_toml: str | None,
+    mapping_source: str,
+    metadata: Mapping[str, Mapping[str, str]],
+) -> PilotSettings | None:
+    """``record --pilot KIND [--pilot-config F]``: the settings, or None for ``none``.
+
+    The emulator's time scale comes from ``--meta emulator.time_scale=K``; the autopilot flies
+    at the acquisition's ``height_m`` when one is given (a characteristic of the recording).
+    """
+    try:
+        pilot = PilotKind(kind)
+    except ValueError:
+        choices = ", ".join(k.value for k in PilotKind if k is not PilotKind.KEYS)
+        raise PilotError(f"unknown --pilot {kind!r}; choose one of {choices}") from None
+    if pilot is PilotKind.NONE:
+        return None
+    mapping = DEFAULT_MAPPING
+    if mapping_toml is not None:
+        mapping = parse_mapping(mapping_toml, source=mapping_source)
+    scale_text = metadata.get("emulator", {}).get("time_scale", "1")
+    try:
+        time_scale = float(scale_text)
+    except ValueError:
+        time_scale = 0.0
+    if not time_scale > 0:
+        raise PilotError(f"bad emulator.time_scale {scale_text!r} in --meta; use a number > 0")
+    height = metadata.get("acquisition", {}).get("height_m")
+    if pilot is PilotKind.AUTOPILOT and height:
+        limits = mapping.flight
+        try:
+            wanted = min(limits.max_height_m, max(limits.min_height_m, float(height)))
+        except ValueError:
+            raise PilotError(f"bad height_m {height!r} in --meta; use metres, e.g. 1.0") from None
+        mapping = replace(mapping, flight=replace(limits, takeoff_height_m=wanted))
+    return PilotSettings(pilot, mapping, time_scale)
 
 
 class PilotRun:
