@@ -27,6 +27,7 @@ class AutopilotConfig:
     cruise_stick: float = 0.8  # forward stick in a free corridor
     weave_deg: float = 12.0  # half-amplitude of the sweep around the chosen heading
     weave_period_s: float = 4.0
+    scan_deg: float = 35.0  # the sweep's half-amplitude when the way ahead is nearly shut
     yaw_gain: float = 1.6  # yaw stick per rad of heading error
     turn_stick: float = 0.85  # yaw stick while turning on the spot
     clear_radius_m: float = 0.4  # the drone (0.1 m) plus a margin
@@ -34,13 +35,14 @@ class AutopilotConfig:
     go_free_m: float = 1.4  # a turn ends when the heading ahead is this free
     slow_free_m: float = 2.0  # below this free travel the forward stick ramps down
     unknown_free_m: float = 1.2  # bearings the ranger has not swept lately
-    dark_free_m: float = 1.2  # bearings the camera sees dark (an obstacle near)
+    dark_free_m: float = 1.0  # bearings the camera sees dark (an obstacle near)
     turn_cost_per_rad: float = 0.55
     max_range_m: float = 4.0  # the VL53L1x long mode
     memory_s: float = 8.0
     memory_points: int = 600
     seen_radius_m: float = 0.6  # a sweep counts for bearings from within this distance
     heading_step_deg: float = 10.0
+    swath_deg: float = 20.0  # bearings either side a heading needs swept to count as known
     turn_first_rad: float = 0.5  # heading error beyond which the drone stops to turn
     side_clear_m: float = 0.6  # remembered hits closer than this slow the drone down
     body_m: float = 0.2
@@ -131,7 +133,12 @@ class AutopilotPolicy:
             unseen = gap > half_step
         else:
             unseen = np.ones(headings.shape, dtype=bool)
-        free = np.where(unseen, np.minimum(free, c.unknown_free_m), free)
+        # the drone is wider than the beam: a heading is only as known as its neighbours
+        reach = max(1, round(c.swath_deg / c.heading_step_deg))
+        near_unseen = unseen.copy()
+        for k in range(1, reach + 1):
+            near_unseen |= np.roll(unseen, k) | np.roll(unseen, -k)
+        free = np.where(near_unseen, np.minimum(free, c.unknown_free_m), free)
         if self._dark.size and t_s - self._dark_t < 0.5:
             gap = np.abs(_wrap(headings[:, None] - self._dark[None, :])).min(axis=1)
             free = np.where(gap < half_step / 2, np.minimum(free, c.dark_free_m), free)
@@ -182,15 +189,17 @@ class AutopilotPolicy:
         candidates = np.where(forward, score, -np.inf)
         best = int(np.argmax(candidates))
         self._target = float(_wrap(yaw_rad + self._offsets[best]))
-        weave = np.radians(c.weave_deg) * math.sin(
-            2 * math.pi * t_s / c.weave_period_s + self._phase
-        )
+        slow = max(0.0, min(1.0, (ahead - c.stop_free_m) / (c.slow_free_m - c.stop_free_m)))
+        # the way ahead closing: look wider either side (the sweep paints the gaps)
+        amplitude = np.radians(c.weave_deg + (c.scan_deg - c.weave_deg) * (1.0 - slow))
+        weave = amplitude * math.sin(2 * math.pi * t_s / c.weave_period_s + self._phase)
         err = float(_wrap(self._target + weave - yaw_rad))
         yaw_axis = max(-1.0, min(1.0, c.yaw_gain * err))
-        slow = max(0.0, min(1.0, (ahead - c.stop_free_m) / (c.slow_free_m - c.stop_free_m)))
         slow = min(slow, self._side_room(t_s, x_m, y_m, yaw_rad))
-        # a big heading error: turn on the spot first, as a pilot does round a corner
-        pitch_axis = c.cruise_stick * max(0.2, slow) * max(0.0, 1.0 - abs(err) / c.turn_first_rad)
+        # a big heading error: turn on the spot first, as a pilot does round a corner (the
+        # sweep itself is not an error: the drone flies on while it looks around)
+        off_course = abs(float(_wrap(self._target - yaw_rad)))
+        pitch_axis = c.cruise_stick * max(0.2, slow) * max(0.0, 1.0 - off_course / c.turn_first_rad)
         self._axes = (yaw_axis, pitch_axis)
         return self._axes
 

@@ -128,7 +128,8 @@ class SetpointLoop:
         self._thread = threading.Thread(target=self._run, name="pilot-loop", daemon=True)
         self.seq = 0
         self.crashed = False
-        self.late_periods = 0  # periods that started more than one period late
+        self.skipped_periods = 0  # periods never sent: the loop was more than a period behind
+        self.restarts = 0  # times the grid restarted from now after such a skip
 
     def start(self) -> None:
         self._thread.start()
@@ -177,8 +178,9 @@ class SetpointLoop:
                     return
                 next_ns += self.period_ns
                 now = self._clock_ns()
-                if next_ns < now - self.period_ns:
-                    self.late_periods += 1
+                if next_ns < now - self.period_ns:  # more than a period behind: skip, no burst
+                    self.skipped_periods += (now - next_ns) // self.period_ns
+                    self.restarts += 1
                     next_ns = now
                 if next_ns > now:
                     self._wake.wait((next_ns - now) * 1e-9)

@@ -88,11 +88,13 @@ def test_keys_fly_at_a_steady_rate_and_stop_kills(time_scale: float) -> None:
     times = np.array([t for t, _ in hover])
     intervals_ms = np.diff(times) / 1e6
     period_ms = 10.0 / time_scale
-    # on the grid: the count over the span is what the rate says (late periods are not made up
-    # in bursts, so the count can only fall short by the skipped ones, which are counted)
+    # on the grid: the count over the span is what the rate says, less the periods skipped
+    # (late ones are never made up in bursts), which are counted
     span_periods = (times[-1] - times[0]) / 1e6 / period_ms
     assert len(hover) - 1 <= span_periods + 1
-    assert len(hover) - 1 + loop.late_periods >= 0.9 * span_periods
+    # (each restart of the grid after a skip moves it by less than a period)
+    slack = 2 + loop.restarts
+    assert len(hover) - 1 + loop.skipped_periods == pytest.approx(span_periods, abs=slack)
     assert np.median(intervals_ms) == pytest.approx(period_ms, rel=0.15)
     yaws = {c.yaw_rate_dps for _, c in hover if isinstance(c, Setpoint)}
     assert 0.6 * 90.0 in yaws
