@@ -134,9 +134,9 @@ class AutopilotPolicy:
         else:
             unseen = np.ones(headings.shape, dtype=bool)
         # the drone is wider than the beam: a heading is only as known as its neighbours
-        reach = max(1, round(c.swath_deg / c.heading_step_deg))
+        neighbours = max(1, round(c.swath_deg / c.heading_step_deg))
         near_unseen = unseen.copy()
-        for k in range(1, reach + 1):
+        for k in range(1, neighbours + 1):
             near_unseen |= np.roll(unseen, k) | np.roll(unseen, -k)
         free = np.where(near_unseen, np.minimum(free, c.unknown_free_m), free)
         if self._dark.size and t_s - self._dark_t < 0.5:
