@@ -25,7 +25,7 @@ FloatArray = NDArray[np.float64]
 @dataclass(frozen=True, slots=True)
 class AutopilotConfig:
     cruise_stick: float = 0.8  # forward stick in a free corridor
-    weave_deg: float = 12.0  # half-amplitude of the sweep around the chosen heading
+    weave_deg: float = 15.0  # half-amplitude of the sweep around the chosen heading
     weave_period_s: float = 4.0
     scan_deg: float = 35.0  # the sweep's half-amplitude when the way ahead is nearly shut
     yaw_gain: float = 1.6  # yaw stick per rad of heading error
@@ -40,9 +40,9 @@ class AutopilotConfig:
     max_range_m: float = 4.0  # the VL53L1x long mode
     memory_s: float = 8.0
     memory_points: int = 600
-    seen_radius_m: float = 0.6  # a sweep counts for bearings from within this distance
+    seen_radius_m: float = 1.0  # a sweep counts for bearings from within this distance
     heading_step_deg: float = 10.0
-    swath_deg: float = 20.0  # bearings either side a heading needs swept to count as known
+    swath_deg: float = 10.0  # bearings either side a heading needs swept to count as known
     turn_first_rad: float = 0.5  # heading error beyond which the drone stops to turn
     side_clear_m: float = 0.6  # remembered hits closer than this slow the drone down
     body_m: float = 0.2
@@ -169,37 +169,39 @@ class AutopilotPolicy:
             return self._axes
         self._next_update_s = t_s + 1.0 / c.update_hz
         free = self.free_travel(t_s, x_m, y_m, yaw_rad)
-        ahead = float(free[np.argmin(np.abs(self._offsets))])
-        turn = np.abs(self._offsets)
-        score = np.minimum(free, 3.0) - c.turn_cost_per_rad * turn
-        score += 0.3 * (np.abs(_wrap(yaw_rad + self._offsets - self._target)) < 0.2)
-        best = int(np.argmax(score))
-        if self.mode is AutopilotMode.CRUISE and ahead < c.stop_free_m:
-            self.mode = AutopilotMode.TURN
-            side = float(self._offsets[best])
-            self._turn_dir = 1.0 if side >= 0 else -1.0
+        ahead = float(free[np.argmin(np.abs(self._offsets))])  # along the nose (it weaves)
+        headings = _wrap(yaw_rad + self._offsets)
         if self.mode is AutopilotMode.TURN:
-            if ahead >= c.go_free_m:
-                self.mode = AutopilotMode.CRUISE
-                self._target = yaw_rad
-            else:
+            if ahead < c.go_free_m:
                 self._axes = (self._turn_dir * c.turn_stick, 0.0)
                 return self._axes
-        forward = np.abs(self._offsets) <= np.radians(100)
-        candidates = np.where(forward, score, -np.inf)
-        best = int(np.argmax(candidates))
-        self._target = float(_wrap(yaw_rad + self._offsets[best]))
-        slow = max(0.0, min(1.0, (ahead - c.stop_free_m) / (c.slow_free_m - c.stop_free_m)))
+            self.mode = AutopilotMode.CRUISE
+            self._target = yaw_rad
+        # score against the course held, not the nose: the sweep must not pull the course
+        off_course = np.abs(_wrap(headings - self._target))
+        score = np.minimum(free, 3.0) - c.turn_cost_per_rad * off_course
+        best = int(np.argmax(np.where(off_course <= np.radians(100), score, -np.inf)))
+        course_free = float(free[best])
+        if course_free < c.stop_free_m:  # shut ahead and either side: stop and turn
+            self.mode = AutopilotMode.TURN
+            anywhere = int(np.argmax(np.minimum(free, 3.0) - 0.1 * np.abs(self._offsets)))
+            self._turn_dir = 1.0 if float(self._offsets[anywhere]) >= 0 else -1.0
+            self._axes = (self._turn_dir * c.turn_stick, 0.0)
+            return self._axes
+        self._target = float(headings[best])
+        slow = max(0.0, min(1.0, (course_free - c.stop_free_m) / (c.slow_free_m - c.stop_free_m)))
         # the way ahead closing: look wider either side (the sweep paints the gaps)
         amplitude = np.radians(c.weave_deg + (c.scan_deg - c.weave_deg) * (1.0 - slow))
         weave = amplitude * math.sin(2 * math.pi * t_s / c.weave_period_s + self._phase)
         err = float(_wrap(self._target + weave - yaw_rad))
         yaw_axis = max(-1.0, min(1.0, c.yaw_gain * err))
-        slow = min(slow, self._side_room(t_s, x_m, y_m, yaw_rad))
-        # a big heading error: turn on the spot first, as a pilot does round a corner (the
-        # sweep itself is not an error: the drone flies on while it looks around)
-        off_course = abs(float(_wrap(self._target - yaw_rad)))
-        pitch_axis = c.cruise_stick * max(0.2, slow) * max(0.0, 1.0 - off_course / c.turn_first_rad)
+        # forward is along the nose: only as far as it is free, with room at the sides
+        nose = max(0.0, min(1.0, (ahead - c.body_m - 0.2) / (c.slow_free_m - c.body_m - 0.2)))
+        speed = min(max(0.2, slow), nose, self._side_room(t_s, x_m, y_m, yaw_rad))
+        # a big course change: turn on the spot first, as a pilot does round a corner (the
+        # sweep itself is not one: the drone flies on while it looks around)
+        turning = abs(float(_wrap(self._target - yaw_rad)))
+        pitch_axis = c.cruise_stick * speed * max(0.0, 1.0 - turning / c.turn_first_rad)
         self._axes = (yaw_axis, pitch_axis)
         return self._axes
 
