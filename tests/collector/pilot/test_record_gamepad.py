@@ -17,6 +17,7 @@ from collector.pilot.mapping import DEFAULT_MAPPING, shape_axis
 from collector.pilot.run import PilotKind, PilotSettings
 from collector.recorder import record
 from collector.session import RecordConfig, RecordResult
+from collector.sync.online import recorder_matcher
 from schemas import topics
 from tests.collector.conftest import Emulator, start_emulator
 from tests.collector.pilot.virtual_pad import VirtualPad
@@ -65,7 +66,10 @@ def test_a_gamepad_flight_then_unplugged_lands(emulator: Emulator, tmp_path: Pat
         pilot=PilotSettings(PilotKind.GAMEPAD, DEFAULT_MAPPING),
     )
     result: list[RecordResult] = []
-    recorder = threading.Thread(target=lambda: result.append(record(config, stop=stop)))
+    matcher = recorder_matcher(config.blocks, config.metadata)
+    recorder = threading.Thread(
+        target=lambda: result.append(record(config, matcher=matcher, stop=stop))
+    )
     recorder.start()
     try:
         part = tmp_path / "pad.mcap.part"
