@@ -10,6 +10,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -103,7 +104,7 @@ class Flight:
         return self.result[0].path
 
 
-def read(path: Path, topic: str) -> list[dict[str, object]]:
+def read(path: Path, topic: str) -> list[dict[str, Any]]:
     with path.open("rb") as stream:
         reader = make_reader(stream)
         return [json.loads(m.data) for _s, _c, m in reader.iter_messages(topics=[topic])]
@@ -129,7 +130,7 @@ def test_sticks_fly_the_drone_and_unplugged_it_lands(emulator: Emulator, tmp_pat
     events = truth(emulator, "events")
 
     # the STM32 logged exactly the commands: each stick position after dead zone, expo, scale
-    logged = np.array([r["ctrltarget"]["yaw"] for r in read(path, "/stm32/range")], np.float32)  # type: ignore[index]
+    logged = np.array([r["ctrltarget"]["yaw"] for r in read(path, "/stm32/range")], np.float32)
     expected = {np.float32(commanded_dps(v)) for v in YAW_STICK}
     assert expected <= set(logged.tolist())
     assert set(logged.tolist()) <= expected | {np.float32(0.0)}
@@ -145,8 +146,7 @@ def test_sticks_fly_the_drone_and_unplugged_it_lands(emulator: Emulator, tmp_pat
     assert not (events["kind"] == "crash").any(), events.to_string()
     last = trajectory.iloc[-1]
     assert last["z_m"] < 0.05 and not last["motors_on"]
-    log = [r for r in read(path, topics.PILOT_SETPOINT)]
-    assert "landed" in [r["phase"] for r in log]
+    assert "landed" in [r["phase"] for r in read(path, topics.PILOT_SETPOINT)]
 
     # the built dataset's yaw_rate is that command, normalised by full stick
     dataset = tmp_path / "dataset"
@@ -169,7 +169,7 @@ def test_kill_button_stops_the_motors_within_100_ms(emulator: Emulator, tmp_path
     trajectory = truth(emulator, "trajectory")
     sent = read(path, topics.PILOT_SETPOINT)
     first_stop = next(r for r in sent if r["kind"] == "stop")
-    host_ms = (int(first_stop["host_send_ns"]) - pressed_ns) / 1e6  # type: ignore[arg-type]
+    host_ms = (int(first_stop["host_send_ns"]) - pressed_ns) / 1e6
     arrived_ns = int(setpoints[setpoints["kind"] == "stop"]["t_ns"].iloc[0])
     after = trajectory[trajectory["t_ns"] >= arrived_ns]
     off_ns = int(after[~after["motors_on"]]["t_ns"].iloc[0])
