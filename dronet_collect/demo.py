@@ -66,6 +66,7 @@ class DemoSettings:
     parallel: int = 2  # flights emulated and recorded at the same time
     seed: int = 0
     workers: int = 2  # build processes
+    pilot: str = "autopilot"  # closed loop: the recorder's autopilot flies the drone; "scripted"
 
 
 @dataclass(frozen=True, slots=True)
@@ -93,7 +94,9 @@ def _emulate_args(flight: Flight, settings: DemoSettings) -> list[str]:
     # Simulated time runs from process start; the recorder stops first, then SIGINT ends the
     # emulator (which writes the truth). The margin covers connecting at any time scale.
     sim_duration_s = settings.duration_s + 60.0 * settings.time_scale
+    remote = ["--pilot", "remote"] if settings.pilot == "autopilot" else []
     return [
+        *remote,
         "--scenario",
         flight.scenario,
         "--seed",
@@ -113,10 +116,14 @@ MIN_FRAME_SHARE = 0.5  # fewer frames than this share of duration x fps: fly it 
 def _record_args(flight: Flight, settings: DemoSettings) -> list[str]:
     spec = SCENARIOS[flight.scenario]
     chars = spec.characteristics.to_metadata()
+    closed_loop = settings.pilot == "autopilot"
     meta = [f"{k}={v}" for k, v in chars.items() if v and k != "date"]
+    if closed_loop:  # the collector flies: its autopilot is the pilot of record
+        meta = [m for m in meta if not m.startswith("pilot=")] + ["pilot=autopilot"]
     meta += [f"emulator.scenario={flight.scenario}", f"emulator.seed={flight.seed}"]
     meta += [f"emulator.time_scale={settings.time_scale:g}"]
     return [
+        *(["--pilot", "autopilot"] if closed_loop else []),
         "--name",
         flight.acquisition_id,
         "--duration",
@@ -284,6 +291,7 @@ def _print_flights(
         "frames",
         "collision",
         "yaw = 0",
+        "|yaw| > 0.3",
         "labels = truth",
     ):
         table.add_column(
@@ -304,6 +312,11 @@ def _print_flights(
             str(len(mine)),
             f"{(mine['collision'] == 1).sum() / n:.0%}",
             f"{(mine['yaw_rate'] == 0).sum() / n:.0%}",
+            f"{(mine['yaw_rate'].abs() > 0.3).sum() / n:.0%}",
             score,
         )
     console.print(table)
+    originals = rows[~rows["augmented"]]
+    if len(originals):
+        wide = (originals["yaw_rate"].abs() > 0.3).mean()
+        console.print(f"yaw-rate labels: {wide:.0%} of the frames have |yaw_rate| > 0.3")

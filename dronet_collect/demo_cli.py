@@ -24,9 +24,18 @@ def demo(
     parallel: Annotated[int, typer.Option(min=1, help="Flights recorded at the same time.")] = 2,
     seed: Annotated[int, typer.Option(help="Seed of the flights and of the build.")] = 0,
     workers: Annotated[int, typer.Option(min=1, help="Build worker processes.")] = 2,
+    pilot: Annotated[
+        str,
+        typer.Option(
+            help="autopilot: the recorder flies each emulated drone (emulate --pilot remote); "
+            "scripted: the emulator's own pilot flies and the recorder only listens."
+        ),
+    ] = "autopilot",
 ) -> None:
     """Emulate several flights across scenarios, record them through the real sockets with the
     real recorder, build the dataset, export the PULP-Dronet layout, print a summary."""
-    from dronet_collect.demo import DemoSettings, run_demo
+    from dronet_collect.demo import DemoError, DemoSettings, run_demo
 
-    run_demo(DemoSettings(out, acquisitions, duration, time_scale, parallel, seed, workers))
+    if pilot not in ("autopilot", "scripted"):
+        raise DemoError(f"unknown --pilot {pilot!r}; choose autopilot or scripted")
+    run_demo(DemoSettings(out, acquisitions, duration, time_scale, parallel, seed, workers, pilot))
