@@ -117,8 +117,10 @@ class AutopilotPolicy:
             lateral = np.abs(rel[None, :, 1] * ux - rel[None, :, 0] * uy)
             r = c.clear_radius_m
             inside = lateral < r
-            reach = along - np.sqrt(np.maximum(r * r - lateral * lateral, 0.0))
-            reach = np.where(inside & (along > -r), np.maximum(reach, 0.0), np.inf)
+            half_chord = np.sqrt(np.maximum(r * r - lateral * lateral, 0.0))
+            # the heading meets a point's disc if the disc's far side is ahead of the drone
+            meets = inside & (along + half_chord > 0.0)
+            reach = np.where(meets, np.maximum(along - half_chord, 0.0), np.inf)
             free = np.minimum(free, reach.min(axis=1))
         seen = (t_s - self._sweep_t) < c.memory_s
         if seen.any():
@@ -207,18 +209,19 @@ class AutopilotPolicy:
 
 
 def dark_bearings(
-    gray: NDArray[np.uint8], *, hfov_deg: float, threshold: float = 0.45
+    gray: NDArray[np.uint8], *, hfov_deg: float, threshold: float = 0.5, fill: float = 0.8
 ) -> FloatArray:
-    """Bearings (rad, + = left of the axis) of the columns whose horizon band is darker than
-    ``threshold`` × the image's median: near obstacles, in worlds of light walls.
+    """Bearings (rad, + = left of the axis) of the columns dark from top to bottom: a dark
+    surface that fills the column is near (a 2 m panel fills it within ~1.6 m at 1 m height).
 
-    ``gray`` is any downscaled copy of the frame (rows × columns)."""
+    Dark = below ``threshold`` × the image's 90th percentile (the lit walls) on at least
+    ``fill`` of the rows. ``gray`` is any downscaled copy of the frame (rows × columns)."""
     rows, cols = gray.shape
-    band = gray[rows * 2 // 5 : rows * 3 // 5 + 1].astype(np.float64).mean(axis=0)
-    reference = max(float(np.median(gray)), 1.0)
+    reference = max(float(np.percentile(gray, 90)), 1.0)
+    dark_rows = (gray.astype(np.float64) < threshold * reference).mean(axis=0)
     focal_px = (cols / 2) / math.tan(math.radians(hfov_deg) / 2)
     bearing = np.arctan(((cols - 1) / 2 - np.arange(cols)) / focal_px)
-    return np.asarray(bearing[band < threshold * reference], dtype=np.float64)
+    return np.asarray(bearing[dark_rows >= fill], dtype=np.float64)
 
 
 def stick(axis: float, *, dead_zone: float = 0.12, levels: int = 127) -> float:
