@@ -216,7 +216,7 @@ def dark_bearings(
 
     Dark = below ``threshold`` × the image's 90th percentile (the lit walls) on at least
     ``fill`` of the rows. ``gray`` is any downscaled copy of the frame (rows × columns)."""
-    rows, cols = gray.shape
+    cols = gray.shape[1]
     reference = max(float(np.percentile(gray, 90)), 1.0)
     dark_rows = (gray.astype(np.float64) < threshold * reference).mean(axis=0)
     focal_px = (cols / 2) / math.tan(math.radians(hfov_deg) / 2)
