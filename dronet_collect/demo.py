@@ -66,7 +66,7 @@ class DemoSettings:
     parallel: int = 2  # flights emulated and recorded at the same time
     seed: int = 0
     workers: int = 2  # build processes
-    pilot: str = "autopilot"  # closed loop: the recorder's autopilot flies the drone; "scripted"
+    pilot: str = "scripted"  # "autopilot": the recorder flies each drone (emulate --pilot remote)
 
 
 @dataclass(frozen=True, slots=True)

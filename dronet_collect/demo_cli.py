@@ -30,7 +30,7 @@ def demo(
             help="autopilot: the recorder flies each emulated drone (emulate --pilot remote); "
             "scripted: the emulator's own pilot flies and the recorder only listens."
         ),
-    ] = "autopilot",
+    ] = "scripted",
 ) -> None:
     """Emulate several flights across scenarios, record them through the real sockets with the
     real recorder, build the dataset, export the PULP-Dronet layout, print a summary."""

@@ -31,6 +31,7 @@ from collector.pilot.controls import (
 )
 from collector.pilot.safety import FlightPhase, FlightSafety
 from collector.pilot.sources import PilotSource
+from schemas.json_time import time_json
 
 RATE_HZ = 100.0  # cfclient's input read period, 10 ms
 STOP_JOIN_S = 3.0
@@ -247,7 +248,7 @@ def setpoint_message(sent: SentSetpoint) -> dict[str, Any]:
     c = sent.controls
     return {
         "seq": sent.seq,
-        "host_send_ns": sent.host_send_ns,
+        "host_send_time": time_json(sent.host_send_ns),
         **describe(sent.command),
         "phase": sent.phase.value,
         "source": sent.source,

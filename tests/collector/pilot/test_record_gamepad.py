@@ -19,7 +19,12 @@ from collector.recorder import record
 from collector.session import RecordConfig, RecordResult
 from collector.sync.online import recorder_matcher
 from schemas import topics
-from tests.collector.conftest import Emulator, start_emulator
+from tests.collector.conftest import (
+    Emulator,
+    assert_foxglove_reads_everything,
+    read_as_foxglove,
+    start_emulator,
+)
 from tests.collector.pilot.virtual_pad import VirtualPad
 
 pytestmark = pytest.mark.slow
@@ -54,7 +59,17 @@ def press(pad: VirtualPad, button: str) -> None:
     time.sleep(0.1)
 
 
-def test_a_gamepad_flight_then_unplugged_lands(emulator: Emulator, tmp_path: Path) -> None:
+def counts(path: Path) -> dict[str, int]:
+    with path.open("rb") as stream:
+        summary = make_reader(stream).get_summary()
+    assert summary is not None and summary.statistics is not None
+    by_id = summary.statistics.channel_message_counts
+    return {c.topic: by_id.get(i, 0) for i, c in summary.channels.items()}
+
+
+def test_a_gamepad_flight_then_unplugged_lands(
+    emulator: Emulator, tmp_path: Path, node_reader: list[str]
+) -> None:
     pad = VirtualPad()
     stop = threading.Event()
     config = RecordConfig(
@@ -111,3 +126,5 @@ def test_a_gamepad_flight_then_unplugged_lands(emulator: Emulator, tmp_path: Pat
     with path.open("rb") as stream:
         meta = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}
     assert meta["pilot"]["source"] == "gamepad" and "[axes.yaw]" in meta["pilot"]["mapping_toml"]
+    # Foxglove opens /pilot/setpoint like every other channel, every number exact
+    assert_foxglove_reads_everything(read_as_foxglove(node_reader, path), counts(path))
