@@ -38,7 +38,7 @@ import numpy as np
 from collector.errors import SyncError
 from collector.sync.calibrate import EPOCH_AXIS_NS, LatencyModel
 from collector.sync.clock import EpochTracker
-from collector.sync.epoch import EpochClock, ReadCheck
+from collector.sync.epoch import EpochClock, ReadCheck, consolidate
 from collector.sync.exposure import ExposureTracker
 from collector.sync.latency import LatencyEstimate, LatencySource
 from collector.sync.match import SyncMatch, block_series, match_epoch
@@ -53,6 +53,7 @@ from collector.sync.model import (
     SyncConfig,
     SyncSummary,
 )
+from collector.sync.reboot import decide, offset_ready
 from schemas.wire import LOG_TICK_MODULUS, LogBlockSpec
 
 
@@ -178,20 +179,25 @@ class SyncEngine:
         for ep in self._epochs.values():
             ep.closed = True
         first = (tick - self.config.reorder_ticks) // self.config.segment_ticks
-        self._epochs[epoch] = EpochState(epoch, host_ns, first, tick, tick, next_segment=first)
+        self._epochs[epoch] = EpochState(
+            epoch, host_ns, first, tick, tick, next_segment=first, offset=0 if epoch == 0 else None
+        )
         self._epoch_starts.append((host_ns, epoch))
 
     # ------------------------------------------------------------------------------ output
     def poll(self) -> list[SyncMatch]:
         """Matches that became final since the last call, in frame order."""
         self._assign_frames()
-        for ep in list(self._epochs.values()):
-            self._clock.run(
-                ep,
-                finishing=self._finishing,
-                state_watermark=self._state_watermark,
-                frame_watermark=self._frame_watermark,
-            )
+        while True:
+            for ep in list(self._epochs.values()):
+                self._clock.run(
+                    ep,
+                    finishing=self._finishing,
+                    state_watermark=self._state_watermark,
+                    frame_watermark=self._frame_watermark,
+                )
+            if not self._decide_offsets():
+                break
         self._latency.calibrate(
             self._frames,
             self._next_rank,
@@ -213,7 +219,6 @@ class SyncEngine:
 
     # ------------------------------------------------------------------------------ stages
     def _assign_frames(self) -> None:
-        cfg = self.config
         while self._assign_cursor < self._next_rank:
             frame = self._frames[self._assign_cursor]
             if not self._finishing and frame.host_ns > self._state_watermark:
@@ -226,25 +231,72 @@ class SyncEngine:
             frame.state_epoch = epoch
             if not frame.ok or epoch < 0:
                 frame.status = FrameStatus.UNPLACED
+                frame.reason = "no tick (damaged frame)" if not frame.ok else "before the state log"
                 continue
             ep = self._epochs[epoch]
             hosts = ep.arrival_host
             i = max(bisect.bisect_right(hosts, frame.host_ns) - 1, 0)
-            elapsed = (frame.host_ns - hosts[i]) * cfg.time_scale / cfg.nominal_tick_ns
-            expected = ep.arrival_tick[i] + elapsed
-            if abs(frame.tick - expected) > cfg.window_ticks or frame.tick < (
-                ep.first_segment * cfg.segment_ticks
-            ):
-                frame.status = FrameStatus.UNPLACED
+            elapsed = (frame.host_ns - hosts[i]) * self.config.time_scale
+            frame.coarse_tick = ep.arrival_tick[i] + elapsed / self.config.nominal_tick_ns
+            if not ep.offset_decided:
+                frame.status = FrameStatus.OFFSET
+                ep.offset_frames.append(frame)
                 continue
-            if frame.tick < ep.next_segment * cfg.segment_ticks:
-                # Its segment was placed before it arrived (online only: the camera lagged the
-                # radio by more than the hold, e.g. a decoder behind): unmatched, as offline
-                # cannot be equalled. (It used to join the next segment's frames: a zip crash.)
-                frame.status = FrameStatus.UNPLACED
-                continue
-            frame.status = FrameStatus.WAITING
-            bisect.insort(ep.frames, frame, key=lambda f: (f.tick, f.rank))
+            self._place_on(ep, frame)
+
+    def _place_on(self, ep: EpochState, frame: FrameState) -> None:
+        """Queue a frame for its segment on ``ep``'s counter, or say why it cannot be."""
+        cfg = self.config
+        frame.status = FrameStatus.UNPLACED
+        if ep.offset is None:
+            refused = ep.decision.describe() if ep.decision is not None else "unknown"
+            frame.reason = f"STM32 reboot: counter offset {refused}"
+            return
+        frame.clock_tick = frame.tick - ep.offset
+        if abs(frame.clock_tick - frame.coarse_tick) > cfg.window_ticks:
+            frame.reason = "its tick disagrees with the STM32 clock"
+            return
+        if frame.clock_tick < ep.first_segment * cfg.segment_ticks:
+            frame.reason = "before the first tick of its STM32 epoch"
+            return
+        if frame.clock_tick < ep.next_segment * cfg.segment_ticks:
+            # Its segment was placed before it arrived (online only: the camera lagged the
+            # radio by more than the hold, e.g. a decoder behind): unmatched, as offline
+            # cannot be equalled.
+            frame.reason = "arrived after its segment was placed"
+            return
+        frame.status = FrameStatus.WAITING
+        bisect.insort(ep.frames, frame, key=lambda f: (f.clock_tick, f.rank))
+
+    def _decide_offsets(self) -> bool:
+        """Decide the counter offset of the next epochs whose data is in; True if any was."""
+        done = True  # every earlier epoch placed: the reference phases are final
+        progress = False
+        for index in sorted(self._epochs):
+            ep = self._epochs[index]
+            if not ep.offset_decided:
+                if not done or not offset_ready(ep, self.config, self._no_more_frames(index)):
+                    return progress
+                consolidate(ep)
+                ep.decision = decide(ep, np.asarray(self._clock.reference), self.config)
+                ep.offset = ep.decision.offset
+                for frame in ep.offset_frames:
+                    self._place_on(ep, frame)
+                ep.offset_frames = []
+                progress = True
+            done = done and ep.closed and ep.next_segment * self.config.segment_ticks > ep.max_tick
+        return progress
+
+    def _no_more_frames(self, index: int) -> bool:
+        """Whether every frame of epoch ``index`` has been assigned."""
+        if self._finishing:
+            return True
+        later = [host for host, e in self._epoch_starts if e > index]
+        if not later:
+            return False
+        end = min(later)
+        hold = self.config.hold_host_ns
+        return self._frame_watermark >= end or self._state_watermark >= end + hold
 
     def _decided(self, frame: FrameState, extra_ticks: int) -> bool:
         if frame.status == FrameStatus.UNPLACED:
@@ -253,7 +305,7 @@ class SyncEngine:
             return False
         ep = self._epochs[frame.state_epoch]
         done = ep.closed and ep.next_segment * self.config.segment_ticks > ep.max_tick
-        return done or ep.next_segment * self.config.segment_ticks > frame.tick + extra_ticks
+        return done or ep.next_segment * self.config.segment_ticks > frame.clock_tick + extra_ticks
 
     def _yaw_series(self) -> tuple[F64, F64] | None:
         """The placed pose-yaw samples of every epoch on one axis (for the latency fit)."""
@@ -303,8 +355,16 @@ class SyncEngine:
                 t_e = (
                     max(frame.tick, 0) * nominal + nominal / 2 - self._latency.frame_latency(frame)
                 )
+                placed = frame.status == FrameStatus.PLACED
                 result[frame.rank] = SyncMatch(
-                    frame.seq, frame.tick, frame.camera_epoch, False, round(t_e), frame.host_ns
+                    frame.seq,
+                    frame.tick,
+                    frame.camera_epoch,
+                    False,
+                    round(t_e),
+                    frame.host_ns,
+                    state_epoch=frame.state_epoch if frame.state_epoch >= 0 else None,
+                    reason="its host time disagrees with its tick" if placed else frame.reason,
                 )
         for epoch, frames in by_epoch.items():
             matches = match_epoch(
@@ -382,6 +442,11 @@ class SyncEngine:
             matched=self._matched,
             snapped_fraction=clock.snapped / clock.placed_samples if clock.placed_samples else 0.0,
             dropped_states=self._dropped,
+            offsets=tuple(
+                (ep.index, ep.decision.describe())
+                for ep in self._epochs.values()
+                if ep.decision is not None
+            ),
         )
 
     def refined_series(self, block: str) -> tuple[I64, I64, I64]:

@@ -32,6 +32,8 @@ class EpochClock:
         self.stats_fjitter: list[float] = []
         self.snapped = 0
         self.placed_samples = 0
+        # phases (ticks) of the last frames placed on a known offset: the offset stage's reference
+        self.reference: deque[float] = deque(maxlen=config.offset.frames)
 
     def run(
         self, ep: EpochState, *, finishing: bool, state_watermark: int, frame_watermark: int
@@ -40,6 +42,8 @@ class EpochClock:
         cfg = self.config
         s, w = cfg.segment_ticks, cfg.window_ticks
         consolidate(ep)
+        if not ep.offset_decided:
+            return
         if ep.anchor is None:
             # Extrapolating one 4 s window to tick 0 costs ~2 ms per 300 ticks of slope noise
             # (the 15 ms quantum is in the residuals); a 10 s line pins it to ~0.2 ms.
@@ -70,8 +74,8 @@ class EpochClock:
                 return
             a = int(np.searchsorted(ep.tick, lo_tick - w, "left"))
             z = int(np.searchsorted(ep.tick, hi_tick + w, "left"))
-            win_frames = [f for f in ep.placed_frames if lo_tick - w <= f.tick < lo_tick]
-            split = bisect.bisect_left(ep.frames, hi_tick, key=lambda f: f.tick)
+            win_frames = [f for f in ep.placed_frames if lo_tick - w <= f.clock_tick < lo_tick]
+            split = bisect.bisect_left(ep.frames, hi_tick, key=lambda f: f.clock_tick)
             core_frames = ep.frames[:split]
             window = win_frames + core_frames
             inp = SegmentInput(
@@ -81,7 +85,7 @@ class EpochClock:
                 host_ns=ep.host[a:z] - ep.first_host_ns,  # small numbers: float64 keeps ns
                 block=ep.block[a:z],
                 block_period_ns=self.periods,
-                frame_tick=np.asarray([f.tick for f in window], dtype=np.int64),
+                frame_tick=np.asarray([f.clock_tick for f in window], dtype=np.int64),
                 frame_host_ns=np.asarray([f.host_ns for f in window], dtype=np.int64)
                 - ep.first_host_ns,
                 frame_late_read=np.asarray([f.late_read for f in window], dtype=np.bool_),
@@ -123,8 +127,12 @@ class EpochClock:
             ):
                 frame.status, frame.latch_ns, frame.consistent = FrameStatus.PLACED, latch, bool(ok)
                 ep.placed_frames.append(frame)
+                since = float(frame.host_ns - ep.first_host_ns)
+                phase = (since - res.line.intercept_ns) / res.line.slope_ns - frame.clock_tick
+                if abs(phase) <= cfg.consistency_ticks and not frame.late_read:
+                    self.reference.append(phase)
             del ep.frames[:split]
-            ep.placed_frames = [f for f in ep.placed_frames if f.tick >= hi_tick - w]
+            ep.placed_frames = [f for f in ep.placed_frames if f.clock_tick >= hi_tick - w]
 
     def _frames_ready(
         self,
@@ -194,4 +202,5 @@ def close_frames(ep: EpochState) -> None:
     """The epoch ended before these frames' segment: they are emitted unmatched."""
     for frame in ep.frames:
         frame.status = FrameStatus.UNPLACED
+        frame.reason = "after the last state sample of its STM32 epoch"
     ep.frames = []

@@ -112,6 +112,8 @@ class SyncMatch:
     y_m: float | None = None
     z_m: float | None = None
     yaw_deg: float | None = None
+    state_epoch: int | None = None  # the STM32 epoch of state_tick, t_state_ns and t_exposure_ns
+    reason: str | None = None  # why it is unmatched
 
     def to_json(self) -> dict[str, Any]:
         """The message as a JSON object: unknown (None) fields absent, the host time a
@@ -178,9 +180,17 @@ def match_epoch(
     out = []
     for j, frame in enumerate(frames):
         if not found[j]:
+            reason = f"no state within {max_gap_ns / 1e6:g} ms"
             out.append(
                 SyncMatch(
-                    frame.seq, frame.tick, frame.camera_epoch, False, int(t_e[j]), frame.host_ns
+                    frame.seq,
+                    frame.tick,
+                    frame.camera_epoch,
+                    False,
+                    int(t_e[j]),
+                    frame.host_ns,
+                    state_epoch=ep.index,
+                    reason=reason,
                 )
             )
             continue
@@ -204,6 +214,7 @@ def match_epoch(
                 y_m=_float_or_none(series[POSE_VARS[1]][j]),
                 z_m=_float_or_none(series[POSE_VARS[2]][j]),
                 yaw_deg=_float_or_none(series[POSE_VARS[3]][j]),
+                state_epoch=ep.index,
             )
         )
     return out

@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from collector.sync.clock import ClockLine, EpochRule
 from collector.sync.exposure import AeModel
 from collector.sync.latency import LatencyEstimate
+from collector.sync.offset import OffsetDecision, OffsetRule
 from schemas.wire import TICK_PERIOD_NS, LogBlockSpec
 
 I64 = NDArray[np.int64]
@@ -76,6 +77,7 @@ class SyncConfig:
     frame_late_fraction: float = 0.05  # frames read late by a busy host (placement prior)
     anchor_ticks: int = 640  # tick 0's host time: one line over the epoch's first ~10 s
     hold_host_ns: int = 2_000_000_000  # how long (host ns) the camera may lag the radio online
+    offset: OffsetRule = field(default_factory=OffsetRule)  # GAP8 − STM32 after a reboot
 
     def epoch_rule(self, modulus: int | None) -> EpochRule:
         return EpochRule(
@@ -102,6 +104,7 @@ class SyncSummary:
     matched: int
     snapped_fraction: float  # log samples placed on their 10 ms schedule
     dropped_states: int  # pre-sync tick 0, late beyond the reorder window, duplicates
+    offsets: tuple[tuple[int, str], ...] = ()  # (STM32 epoch, its counter offset) from epoch 1
 
     def to_metadata(self) -> dict[str, str]:
         return {
@@ -120,7 +123,7 @@ class SyncSummary:
             "matched": str(self.matched),
             "snapped_fraction": f"{self.snapped_fraction:.3f}",
             "dropped_states": str(self.dropped_states),
-        }
+        } | {f"counter_offset_epoch_{epoch}": text for epoch, text in self.offsets}
 
 
 @dataclass(frozen=True, slots=True)
@@ -152,6 +155,7 @@ class FrameStatus(IntEnum):
     WAITING = 1  # assigned to an epoch, waiting for its segment
     PLACED = 2
     UNPLACED = 3  # no usable epoch: emitted unmatched
+    OFFSET = 4  # its STM32 epoch's counter offset is not decided yet
 
 
 @dataclass(slots=True)
@@ -172,7 +176,10 @@ class FrameState:
     span_ns: float = math.nan  # first entropy bytes → last bytes, device ns (NaN: unknown)
     entropy_bytes: float = math.nan  # JPEG size minus header and footer (NaN: unknown)
     ae_log: float = math.nan  # relative log exposure from the AE reconstruction
-    late_read: bool = False  # its chunks' host times say the host read it late (see sync_epoch)
+    late_read: bool = False  # its chunks' host times say the host read it late (see sync.epoch)
+    clock_tick: int = -1  # its tick on the STM32 epoch's counter (tick − the epoch's offset)
+    coarse_tick: float = math.nan  # the STM32 tick its host time points at (nearest sample)
+    reason: str = ""  # why it is unmatched
 
 
 @dataclass(slots=True)
@@ -199,3 +206,10 @@ class EpochState:
     frames: list[FrameState] = field(default_factory=list)  # WAITING frames by (tick, rank)
     placed_frames: list[FrameState] = field(default_factory=list)  # for the segment windows
     refined: dict[int, list[tuple[int, int, int]]] = field(default_factory=dict)  # (t, tick, uid)
+    offset: int | None = 0  # GAP8 − STM32 tick (0 for the first epoch); None: unknown
+    decision: OffsetDecision | None = None  # None: not decided yet (epochs after the first)
+    offset_frames: list[FrameState] = field(default_factory=list)  # waiting for the decision
+
+    @property
+    def offset_decided(self) -> bool:
+        return self.index == 0 or self.decision is not None

@@ -237,13 +237,13 @@ def test_synthetic_recording_beats_the_quantum() -> None:
 @given(
     seed=st.integers(0, 10_000),
     loss=st.sampled_from([0.0, 0.05, 0.3]),
-    reboot=st.sampled_from([None, 9.0]),
+    reboot=st.sampled_from([None, 7.0]),
     drop=st.sampled_from([0.0, 0.2]),
 )
 def test_matches_are_monotonic_within_the_gap_and_equal_the_oracle(
     seed: int, loss: float, reboot: float | None, drop: float
 ) -> None:
-    cfg = SimConfig(duration_s=16, loss=loss, reboot_at_s=reboot, frame_drop=drop)
+    cfg = SimConfig(duration_s=20, loss=loss, reboot_at_s=reboot, frame_drop=drop)
     rec = simulate(cfg, np.random.default_rng(seed))
     sync_cfg = SyncConfig(latency_ns=45 * MS)
     res = synchronise(rec.frames, rec.states, sync_cfg)
@@ -251,19 +251,33 @@ def test_matches_are_monotonic_within_the_gap_and_equal_the_oracle(
     matched = [m for m in res.matches if m.matched]
     for m in matched:
         assert m.residual_ns is not None and abs(m.residual_ns) <= sync_cfg.max_gap_ns
-    by_time = sorted(matched, key=lambda m: (m.epoch, m.t_exposure_ns))
-    states = [m.t_state_ns or 0 for m in by_time]
-    assert states == sorted(states) or len({m.epoch for m in matched}) > 1
+    by_time = sorted(matched, key=lambda m: (m.state_epoch or 0, m.t_exposure_ns))
+    states = [(m.state_epoch or 0, m.t_state_ns or 0) for m in by_time]
+    assert states == sorted(states)
     # the oracle: every matched frame's state is the argmin over its epoch's placed samples
     for m in res.matches:
         if m.t_state_ns is None:
             continue
-        pool = np.sort(t_state[epochs == 0])  # after a reboot nothing matches (checked below)
+        pool = np.sort(t_state[epochs == m.state_epoch])
         (want,) = _naive(np.array([m.t_exposure_ns]), pool, sync_cfg.max_gap_ns)
         assert want >= 0 and pool[want] == m.t_state_ns
-    if reboot is not None:  # after the STM32 reboot the GAP8 ticks are not the STM32's
-        after = rec.frame_exposure_ns > reboot * 1e9 + sync_cfg.max_gap_ns
-        assert not any(m.matched for m, late in zip(res.matches, after, strict=True) if late)
+    # and on the truth: the matched sample's tick is the STM32's tick at the true exposure, give
+    # or take the sample spacing; on average exactly (a counter offset one tick off: by one)
+    range_ticks, range_true = rec.states[0].tick_raw, rec.sample_true_ns[0]
+    steps: dict[int, list[int]] = {}
+    for m, exposure in zip(res.matches, rec.frame_exposure_ns, strict=True):
+        if not m.matched or m.state_tick is None or m.state_epoch is None:
+            continue
+        rebooted = range_true >= (reboot or math.inf) * 1e9
+        pool = rebooted if m.state_epoch == 1 else ~rebooted
+        nearest = np.flatnonzero(pool)[np.argmin(np.abs(range_true[pool] - exposure))]
+        steps.setdefault(m.state_epoch, []).append(m.state_tick - int(range_ticks[nearest]))
+    for epoch, d in steps.items():
+        assert max(map(abs, d)) <= 2 and abs(float(np.mean(d))) < 0.3, (epoch, d)
+    if reboot is not None:  # after the STM32 reboot (its sync pulse 3.6 s later) frames match
+        after = rec.frame_exposure_ns > (reboot + 3.6 + 0.5) * 1e9
+        got = [m.matched for m, late in zip(res.matches, after, strict=True) if late]
+        assert sum(got) >= 0.8 * len(got), (sum(got), len(got), res.summary.offsets)
 
 
 def test_a_radio_gap_leaves_frames_unmatched_not_silently_matched() -> None:

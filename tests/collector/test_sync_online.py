@@ -65,6 +65,22 @@ def test_online_equals_offline(seed: int, camera_lag_ms: int, poll_every: int, f
     assert len(online) == rec.frames.seq.size
 
 
+def test_online_equals_offline_when_the_offset_is_decided_mid_flight() -> None:
+    """A reboot early enough that the new epoch's offset is decided from its first 64 frames
+    while the recording goes on (not at its end); online the decision waits for those frames
+    and their segments' samples, whatever the camera lag and polling."""
+    rec = simulate(SimConfig(duration_s=24, reboot_at_s=4.0, loss=0.05), np.random.default_rng(3))
+    config = SyncConfig(latency_ns=45 * MS)
+    offline = synchronise(rec.frames, rec.states, config)
+    (decided,) = offline.summary.offsets
+    assert decided[0] == 1 and "/64 frames" in decided[1]
+    after = rec.frame_exposure_ns > (4.0 + 3.6 + 0.5) * 1e9
+    assert sum(m.matched for m, a in zip(offline.matches, after, strict=True) if a) > 100
+    for lag_ms, poll_every in ((0, 1), (300, 13), (1500, 97)):
+        online, _ = _replay(rec, config, lag_ms * MS, poll_every)
+        assert online == list(offline.matches), (lag_ms, poll_every)
+
+
 def test_buffers_stay_bounded_once_calibrated() -> None:
     rec = simulate(SimConfig(duration_s=90), np.random.default_rng(4))
     config = SyncConfig(latency_ns=45 * MS)
