@@ -26,6 +26,7 @@ from mcap.records import (
     Footer,
     Header,
     Message,
+    MessageIndex,
     Metadata,
     Schema,
 )
@@ -33,6 +34,7 @@ from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, IndexType, Writer
 
 from collector.errors import RecordingError
+from collector.losses import LossLedger, TopicLoss
 from collector.mcap_sink import READ_ERRORS, write_atomically
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -55,6 +57,9 @@ class RecoveryReport:
     lost_log_time_ns: tuple[int, int] | None = None  # log-time span of the lost chunks
     last_log_time_ns: int | None = None  # newest message kept
     damage: str = ""  # what stopped the reading, "" when the file was complete
+    losses: tuple[TopicLoss, ...] = ()  # per topic, judged on the file's own records
+    first_log_time_ns: int | None = None  # oldest message kept (times are printed from it)
+    sync: str = ""  # what was done about /sync/match
 
     @property
     def lost_anything(self) -> bool:
@@ -67,8 +72,15 @@ class RecoveryReport:
                 f"{self.attachments_kept} attachments from {self.chunks_kept} chunks"
             ),
         ]
-        lines += [f"  {topic}: {n}" for topic, n in sorted(self.messages_by_topic.items())]
-        if self.complete and not self.chunks_lost:
+        origin = self.first_log_time_ns or 0
+        if self.losses:
+            lines.append(f"per topic (times in s from the first message, log time {origin} ns):")
+            lines += [f"  {t.line(not self.complete, origin)}" for t in self.losses]
+        else:
+            lines += [f"  {topic}: {n}" for topic, n in sorted(self.messages_by_topic.items())]
+        if self.sync:
+            lines.append(self.sync)
+        if not self.lost_anything:
             lines.append("nothing lost: the source was a complete MCAP file")
             return lines
         tail = self.source_bytes - self.readable_bytes
@@ -77,8 +89,6 @@ class RecoveryReport:
             lines.append(f"  {tail} unreadable bytes at the end (an unfinished chunk)")
         if self.chunks_lost:
             lines.append(f"  {self.chunks_lost} damaged chunks dropped")
-        if self.last_log_time_ns is not None:
-            lines.append(f"  messages logged after log_time {self.last_log_time_ns} ns are gone")
         return lines
 
 
@@ -137,6 +147,8 @@ class _Rewriter:
         self.metadata = 0
         self.attachments = 0
         self.last_log_time_ns: int | None = None
+        self.first_log_time_ns: int | None = None
+        self.ledger = LossLedger()
 
     def add(self, record: Any) -> None:
         if isinstance(record, Schema) and record.id not in self.schemas:
@@ -156,8 +168,12 @@ class _Rewriter:
             )
             self.messages += 1
             self.by_topic[topic] += 1
-            last = self.last_log_time_ns
+            self.ledger.kept(topic, record.sequence, record.log_time, record.data)
+            last, first = self.last_log_time_ns, self.first_log_time_ns
             self.last_log_time_ns = record.log_time if last is None else max(last, record.log_time)
+            self.first_log_time_ns = (
+                record.log_time if first is None else min(first, record.log_time)
+            )
         elif isinstance(record, Metadata):
             self.writer.add_metadata(record.name, dict(record.metadata))
             self.metadata += 1
@@ -177,6 +193,7 @@ def recover_stream(source: IO[bytes], out: IO[bytes]) -> RecoveryReport:
     rewriter: _Rewriter | None = None
     kept = lost = 0
     lost_span: tuple[int, int] | None = None
+    after_lost_chunk = False  # the message indexes that follow a dropped chunk describe it
     while True:
         try:
             record = next(records)
@@ -191,14 +208,21 @@ def recover_stream(source: IO[bytes], out: IO[bytes]) -> RecoveryReport:
             continue
         if rewriter is None:
             raise RecordingError("the MCAP file has no header record; nothing to recover")
+        if isinstance(record, MessageIndex):
+            if after_lost_chunk and record.channel_id in rewriter.channels:
+                topic = rewriter.channels[record.channel_id][1]
+                rewriter.ledger.lost_index(topic, [t for t, _offset in record.records])
+            continue
         if isinstance(record, Chunk):
             try:
                 inner = breakup_chunk(record, validate_crc=True)
             except READ_ERRORS:
                 lost += 1
+                after_lost_chunk = True
                 start, stop = record.message_start_time, record.message_end_time
                 lost_span = (start, stop) if lost_span is None else (lost_span[0], stop)
                 continue
+            after_lost_chunk = False
             kept += 1
             for inner_record in inner:
                 rewriter.add(inner_record)
@@ -224,6 +248,8 @@ def recover_stream(source: IO[bytes], out: IO[bytes]) -> RecoveryReport:
         lost_log_time_ns=lost_span,
         last_log_time_ns=rewriter.last_log_time_ns,
         damage=why,
+        losses=tuple(rewriter.ledger.report()),
+        first_log_time_ns=rewriter.first_log_time_ns,
     )
 
 

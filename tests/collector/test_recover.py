@@ -139,3 +139,88 @@ def test_cli_recover_refuses_to_overwrite_its_input(tmp_path: Path) -> None:
     assert result.exit_code == 2
     assert result.output.count("\n") == 1 and "is the input" in result.output
     assert np.frombuffer(path.read_bytes(), np.uint8).size == len(stream.getvalue())
+
+
+def _kept_by_topic(data: bytes) -> dict[str, list[tuple[int, int]]]:
+    found: dict[str, list[tuple[int, int]]] = {}
+    for _s, channel, message in make_reader(io.BytesIO(data)).iter_messages():
+        found.setdefault(channel.topic, []).append((message.sequence, message.log_time))
+    return found
+
+
+@settings(max_examples=30, deadline=None)
+@given(cut=st.floats(0.05, 1.0))
+def test_the_loss_report_is_exactly_what_the_complete_file_has_more(cut: float) -> None:
+    """Per topic: the messages of the complete recording missing from the salvaged one are the
+    ones the report counts as lost, plus every one logged after its last kept message (for the
+    images: after the last kept frame; an image of a kept frame is reported)."""
+    data, complete = _unfinished_and_complete(2.0)
+    out = io.BytesIO()
+    report = recover_stream(io.BytesIO(data[: max(8, int(len(data) * cut))]), out)
+    kept = _kept_by_topic(out.getvalue())
+    full = _kept_by_topic(complete)
+    losses = {t.topic: t for t in report.losses}
+    assert set(losses) == set(kept)
+    for topic, messages in kept.items():
+        loss = losses[topic]
+        assert loss.kept == len(messages)
+        assert loss.last_kept_ns == max(t for _s, t in messages)
+        missing = sorted(set(full[topic]) - set(messages))
+        if topic == "/camera/image":
+            frames = {s for s, _t in kept["/camera/frame"]}
+            inside = [(s, t) for s, t in missing if s in frames]
+        else:
+            inside = [(s, t) for s, t in missing if t <= loss.last_kept_ns]
+        assert [s for s, _t in inside] == list(loss.lost_seq), topic
+        assert loss.lost == len(inside)
+        if inside:
+            assert loss.lost_first_ns is not None and loss.lost_last_ns is not None
+            assert loss.lost_first_ns <= min(t for _s, t in inside)
+            assert loss.lost_last_ns >= max(t for _s, t in inside)
+
+
+def test_a_cut_image_chunk_reports_the_images_its_frames_say_were_written() -> None:
+    """The held-back images go in a chunk after the others' chunk of the same interval: a file
+    cut inside that image chunk keeps the frames' records but not their images."""
+    _data, complete = _unfinished_and_complete(2.0)
+    summary = make_reader(io.BytesIO(complete)).get_summary()
+    assert summary is not None
+    image_chunks = [
+        c
+        for c in summary.chunk_indexes
+        if set(c.message_index_offsets) == {summary.channels[i].id for i in summary.channels
+                                           if summary.channels[i].topic == "/camera/image"}
+    ]  # fmt: skip
+    chunk = image_chunks[len(image_chunks) // 2]
+    out = io.BytesIO()
+    report = recover_stream(io.BytesIO(complete[: chunk.chunk_start_offset + 40]), out)
+    (images,) = [t for t in report.losses if t.topic == "/camera/image"]
+    frames = dict(_kept_by_topic(out.getvalue())["/camera/frame"])
+    kept_images = {s for s, _t in _kept_by_topic(out.getvalue())["/camera/image"]}
+    assert images.lost > 0 and list(images.lost_seq) == sorted(set(frames) - kept_images)
+    assert images.lost_first_ns == frames[images.lost_seq[0]]
+    lines = "\n".join(report.summary_lines())
+    assert f"/camera/image: kept {len(kept_images)}, lost {images.lost} (seq" in lines
+
+
+def test_a_damaged_chunk_counts_its_messages_per_topic() -> None:
+    stream = io.BytesIO()
+    write_recording(stream, 3.0)
+    data = bytearray(stream.getvalue())
+    summary = make_reader(io.BytesIO(bytes(data))).get_summary()
+    assert summary is not None
+    chunk = summary.chunk_indexes[2]
+    data[chunk.chunk_start_offset + chunk.chunk_length // 2] ^= 0xFF
+    in_chunk: dict[str, int] = {}
+    reader = make_reader(io.BytesIO(stream.getvalue()))
+    for _s, channel, message in reader.iter_messages():
+        if chunk.message_start_time <= message.log_time <= chunk.message_end_time:
+            in_chunk[channel.topic] = in_chunk.get(channel.topic, 0) + 1
+    out = io.BytesIO()
+    report = recover_stream(io.BytesIO(bytes(data)), out)
+    lost = {t.topic: t.lost for t in report.losses if t.lost}
+    full = _kept_by_topic(stream.getvalue())
+    kept = _kept_by_topic(out.getvalue())
+    assert lost == {t: len(full[t]) - len(kept.get(t, [])) for t in full if t in lost}
+    assert set(lost) == {t for t in full if len(full[t]) > len(kept.get(t, []))}
+    assert sum(lost.values()) == sum(len(full[t]) for t in full) - report.messages_kept
