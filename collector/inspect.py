@@ -57,6 +57,9 @@ class Inspection:
     topics: list[TopicStats]
     metadata: dict[str, dict[str, str]]
     anomalies: dict[str, int] = field(default_factory=dict)  # frame statuses, log warnings
+    # the same kinds, once a link's data had ended for good: the frame in flight when the camera
+    # stream ended, the link-loss lines after its last message (the end, not a stream anomaly)
+    stream_end: dict[str, int] = field(default_factory=dict)
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=1)
@@ -101,14 +104,22 @@ def inspect_stream(stream: IO[bytes], path: str) -> Inspection:
         channels: dict[int, tuple[str, str, str]] = {}
         anomalies: Counter[str] = Counter()
         supervisor_info = [0]  # the last supervisor.info seen
+        found: list[tuple[str, str, int]] = []  # (kind, link, log time)
+        ends = _LinkEnds()
         for schema, channel, message in reader.iter_messages(log_time_order=False):
             if channel.id not in channels:
                 name = schema.name if schema is not None else ""
                 channels[channel.id] = (channel.topic, name, channel.message_encoding)
             times.setdefault(channel.id, []).append(message.log_time)
-            _count_anomaly(channel.topic, channel.message_encoding, schema, message.data, anomalies)
+            anomaly = _anomaly(channel.topic, channel.message_encoding, schema, message.data)
+            if anomaly is not None:
+                found.append((*anomaly, message.log_time))
+            ends.see(channel.topic, anomaly, message.log_time)
             if channel.topic.startswith(STM32_PREFIX) and b'"supervisor"' in message.data:
                 _supervisor_anomaly(message.data, supervisor_info, anomalies)
+        stream_end: Counter[str] = Counter()
+        for kind, link, log_time in found:
+            (stream_end if ends.after(link, log_time) else anomalies)[kind] += 1
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
     except READ_ERRORS as err:
         raise RecordingError(
@@ -140,29 +151,60 @@ def inspect_stream(stream: IO[bytes], path: str) -> Inspection:
         topics=topics,
         metadata=metadata,
         anomalies=dict(sorted(anomalies.items())),
+        stream_end=dict(sorted(stream_end.items())),
     )
 
 
-def _count_anomaly(
-    topic: str, encoding: str, schema: Any, data: bytes, anomalies: Counter[str]
-) -> None:
+class _LinkEnds:
+    """The log time of each link's last data message (the camera's: its last frame that is not
+    ``truncated``; the radio's: its last ``/stm32/`` message)."""
+
+    def __init__(self) -> None:
+        self.last: dict[str, int] = {}
+
+    def see(self, topic: str, kind: tuple[str, str] | None, log_time: int) -> None:
+        link = "radio" if topic.startswith(STM32_PREFIX) else ""
+        if topic == CAMERA_FRAME and kind != (_TRUNCATED, "camera"):
+            link = "camera"
+        if link:
+            self.last[link] = max(self.last.get(link, log_time), log_time)
+
+    def after(self, link: str, log_time: int) -> bool:
+        return bool(link) and log_time > self.last.get(link, -1)
+
+
+_TRUNCATED = "camera frame: truncated"
+_LINK_LINES = {  # /collector/log warnings about a link, by how they begin
+    "disconnect: camera": "camera",
+    "reconnect: camera": "camera",
+    "disconnect: radio": "radio",
+    "reconnect: radio": "radio",
+}
+
+
+def _anomaly(topic: str, encoding: str, schema: Any, data: bytes) -> tuple[str, str] | None:
+    """(kind, the link it concerns or "") of an anomalous message, None for the others."""
     if topic == CAMERA_FRAME and encoding == "json":
         try:
             status = json.loads(data).get("status", "ok")
         except (ValueError, AttributeError):
-            anomalies["camera frame: unparsable"] += 1
-            return
-        if status != "ok":
-            anomalies[f"camera frame: {status}"] += 1
-    elif topic == COLLECTOR_LOG and schema is not None and schema.name == SCHEMA_LOG:
+            return "camera frame: unparsable", ""
+        if status == "truncated":
+            return _TRUNCATED, "camera"
+        return None if status == "ok" else (f"camera frame: {status}", "")
+    if topic == COLLECTOR_LOG and schema is not None and schema.name == SCHEMA_LOG:
         try:
             log = Log.FromString(data)
         except DecodeError:
-            anomalies["collector log: unparsable"] += 1
-            return
-        if log.level >= _WARNING:
-            kind = log.message.split(":", 1)[0]
-            anomalies[f"collector log: {kind}"] += 1
+            return "collector log: unparsable", ""
+        if log.level < _WARNING:
+            return None
+        kind = log.message.split(":", 1)[0]
+        link = next((v for k, v in _LINK_LINES.items() if log.message.startswith(k)), "")
+        if log.message.startswith("anomaly: frame ") and " truncated " in log.message:
+            link = "camera"  # the recorder's line for a truncated frame, at its log time
+        return f"collector log: {kind}", link
+    return None
 
 
 def _supervisor_anomaly(data: bytes, last: list[int], anomalies: Counter[str]) -> None:
@@ -203,6 +245,9 @@ def format_inspection(result: Inspection) -> list[str]:
         )
     lines.append("anomalies:" + ("" if result.anomalies else " none"))
     lines += [f"  {kind}: {n}" for kind, n in result.anomalies.items()]
+    if result.stream_end:
+        lines.append("after a link's last data (the end of its stream, not anomalies):")
+        lines += [f"  {kind}: {n}" for kind, n in result.stream_end.items()]
     lines.append("metadata:" + ("" if result.metadata else " none"))
     for name, record in result.metadata.items():
         lines.append(f"  {name}:")

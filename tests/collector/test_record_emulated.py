@@ -195,6 +195,18 @@ def test_inspect_reports_the_rates(flight: tuple[Path, Emulator, str]) -> None:
 
 
 @pytest.mark.slow
+def test_inspect_of_a_clean_flight_shows_no_anomaly(flight: tuple[Path, Emulator, str]) -> None:
+    """The flight ends with the emulator stopping mid-frame, then the recorder: the frame in
+    flight and the link-loss lines after the last data are the end of the streams."""
+    path, _emulator, _summary = flight
+    found = inspect_json(path)
+    assert found["anomalies"] == {}, found["anomalies"]
+    assert found["stream_end"].get("camera frame: truncated", 0) <= 1, found["stream_end"]
+    camera = [json.loads(d) for _t, d in _messages(path)[topics.CAMERA_FRAME]]
+    assert all(f["status"] == "ok" for f in camera[:-1])  # at most the last one was cut
+
+
+@pytest.mark.slow
 def test_kill_9_then_recover_keeps_everything_older_than_2_s(
     tmp_path: Path, node_reader: list[str]
 ) -> None:

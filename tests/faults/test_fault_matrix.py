@@ -282,9 +282,11 @@ def _startup(path: Path, emulator_s: float, spawned_ns: int, up_s: float) -> str
     )
 
 
-def _inspect(path: Path) -> dict[str, int]:
-    anomalies: dict[str, int] = inspect_json(path).get("anomalies", {})
-    return anomalies
+def _inspect(path: Path) -> tuple[dict[str, int], dict[str, int]]:
+    """inspect's anomalies, and what it counts as the end of a link's stream (the frame in
+    flight when the emulator stopped, the link-loss lines after)."""
+    found = inspect_json(path)
+    return found.get("anomalies", {}), found.get("stream_end", {})
 
 
 def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, object]:
@@ -331,7 +333,7 @@ def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, 
     judgement = judge_on_logged_tof(labelled_all, samples, BuildConfig().collision)
     labels_wrong, ambiguous = judgement.wrong, judgement.ambiguous
     injected: dict[str, int] = json.loads((flight.truth / "faults.json").read_text())
-    anomalies = _inspect(flight.path)
+    anomalies, stream_end = _inspect(flight.path)
     stats = _metadata(flight.path)["recording_stats"]
     expect = EXPECT.get(flight.name)
     checks: list[Check] = expect(injected, logs, anomalies, stats) if callable(expect) else []
@@ -344,7 +346,9 @@ def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, 
         "damaged": len(damaged),
         "damaged_logged": logged,
         "damaged_inspect": sum(
-            n for kind, n in anomalies.items() if kind.startswith("camera frame: ")
+            n
+            for kind, n in (*anomalies.items(), *stream_end.items())
+            if kind.startswith("camera frame: ")
         ),
         "foreign_images": foreign,
         "matched": matched,
