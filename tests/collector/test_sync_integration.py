@@ -32,7 +32,7 @@ def _bodies(path: Path) -> list[dict[str, object]]:
     return sorted(out, key=lambda b: int(b["frame_seq"]))
 
 
-def test_online_equals_resync_and_nothing_matches_across_a_reboot(
+def test_online_equals_resync_and_the_flight_after_a_reboot_is_matched_right(
     tmp_path: Path, emulator_factory: list[Emulator]
 ) -> None:
     scale, record_s, reboot_s = 2.0, 22.0, 26.0
@@ -77,17 +77,24 @@ def test_online_equals_resync_and_nothing_matches_across_a_reboot(
     if int(meta["state_epochs"]) < 2:
         pytest.skip("the recorder connected after the STM32 reboot (a very loaded machine)")
     truth = pd.read_parquet(emulator.truth / "frames.parquet").set_index("tick")
+    assert "refused" not in meta["counter_offset_epoch_1"], meta
     matched = [m for m in matches if m.matched]
-    assert matched
-    # after the reboot the STM32 counts from 0 while the GAP8 does not: never matched there
+    # after the reboot the STM32 counts from 0 while the GAP8 does not: matched on the
+    # estimated counter offset, each at the right pose and on the right STM32 tick
+    after = 0
     for m in matched:
-        exposure = int(truth["exposure_ns"].loc[m.frame_tick])
-        assert exposure < reboot_s * 1e9 + 60e6, m
+        true = truth.loc[m.frame_tick]
+        assert np.hypot(m.x_m - true["x_m"], m.y_m - true["y_m"]) < 0.25, m
         assert m.residual_ns is not None and abs(m.residual_ns) <= 30_000_000
-    before = truth[truth["exposure_ns"] < (reboot_s - 1) * 1e9]
+        after += m.state_epoch == 1
     kept = {m.frame_tick for m in matched}
     recorded = {m.frame_tick for m in matches}
+    before = truth[truth["exposure_ns"] < (reboot_s - 1) * 1e9]
     assert np.mean([t in kept for t in before.index if t in recorded]) > 0.9
+    synced_s = reboot_s + 0.6 + 0.5  # the new STM32's reset pulse (stm32_resync_ms), + 0.5 s
+    later = truth[truth["exposure_ns"] > synced_s * 1e9]
+    share = np.mean([t in kept for t in later.index if t in recorded])
+    assert after > 50 and share > 0.9, (after, share)
 
 
 def test_a_recording_made_without_the_emulators_time_scale_is_flagged_and_resync_says_which(
