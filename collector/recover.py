@@ -14,7 +14,7 @@ from __future__ import annotations
 import io
 import struct
 from collections import Counter
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import IO, Any
 
@@ -33,9 +33,12 @@ from mcap.records import (
 from mcap.stream_reader import StreamReader, breakup_chunk
 from mcap.writer import CompressionType, IndexType, Writer
 
-from collector.errors import RecordingError
+from collector.errors import RecordingError, SyncError
 from collector.losses import LossLedger, TopicLoss
 from collector.mcap_sink import READ_ERRORS, write_atomically
+from collector.sync import SyncConfig
+from collector.sync.cli import resync_file
+from schemas.topics import SYNC_MATCH
 
 MAGIC = b"\x89MCAP0\r\n"
 _FRAME = struct.Struct("<BQ")
@@ -260,7 +263,8 @@ def count_messages(stream: IO[bytes]) -> int:
 
 
 def recover_file(source: Path, target: Path) -> RecoveryReport:
-    """Recover ``source`` into ``target`` (written atomically), then verify ``target``."""
+    """Recover ``source`` into ``target`` (written atomically), verify ``target``, then match
+    its frames again (as ``resync``), so its ``/sync/match`` covers every kept frame."""
     if source.resolve() == target.resolve():
         raise RecordingError(f"output {str(target)!r} is the input; write to another file")
     reports: list[RecoveryReport] = []
@@ -274,6 +278,11 @@ def recover_file(source: Path, target: Path) -> RecoveryReport:
     except OSError as err:
         raise RecordingError(f"cannot recover {str(source)!r} into {str(target)!r}: {err}") from err
     (report,) = reports
+    _verify(target, report.messages_kept)
+    return _resync(target, report)
+
+
+def _verify(target: Path, expected: int) -> None:
     try:
         with target.open("rb") as stream:
             verified = count_messages(stream)
@@ -281,9 +290,30 @@ def recover_file(source: Path, target: Path) -> RecoveryReport:
         raise RecordingError(
             f"the recovered file {str(target)!r} does not read back: {err}"
         ) from err
-    if verified != report.messages_kept:
+    if verified != expected:
         raise RecordingError(
-            f"the recovered file {str(target)!r} holds {verified} messages, "
-            f"expected {report.messages_kept}"
+            f"the recovered file {str(target)!r} holds {verified} messages, expected {expected}"
         )
-    return report
+
+
+def _resync(target: Path, report: RecoveryReport) -> RecoveryReport:
+    """``target`` with ``/sync/match`` recomputed (the report says so), or as it is and why."""
+    try:
+        matches, _metadata = resync_file(target, target, SyncConfig())
+    except (SyncError, RecordingError) as err:
+        return replace(report, sync=f"{SYNC_MATCH}: not recomputed ({err})")
+    held = report.messages_by_topic.get(SYNC_MATCH, 0)
+    by_topic = {**report.messages_by_topic, SYNC_MATCH: len(matches)}
+    kept = report.messages_kept - held + len(matches)
+    _verify(target, kept)
+    matched = sum(m.matched for m in matches)
+    return replace(
+        report,
+        messages_kept=kept,
+        messages_by_topic=by_topic,
+        losses=tuple(t for t in report.losses if t.topic != SYNC_MATCH),
+        sync=(
+            f"{SYNC_MATCH}: recomputed for all {len(matches)} kept frames ({matched} matched), "
+            f"as `resync` does; the file held {held}"
+        ),
+    )

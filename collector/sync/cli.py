@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 from typing import Annotated
@@ -11,6 +12,7 @@ from rich.progress import Progress
 
 from collector.errors import SyncError
 from collector.sync import RANGE_VAR, SyncConfig, synchronise
+from collector.sync.match import SyncMatch
 from collector.sync.quality import (
     format_sync_quality,
     implausible_epochs,
@@ -65,9 +67,6 @@ def resync_command(
         raise SyncError(f"--max-gap-ms {max_gap_ms!r} must be > 0 and --latency-ms >= 0")
     with Progress(transient=True) as progress:
         task = progress.add_task("reading", total=None)
-        recording = read_recording(
-            file, lambda n: progress.advance(task, n), image_motion=image_motion
-        )
         base = SyncConfig(
             max_gap_ns=round(max_gap_ms * 1e6),
             latency_ns=None if latency_ms is None else round(latency_ms * 1e6),
@@ -76,26 +75,46 @@ def resync_command(
             if time_scale <= 0:
                 raise SyncError(f"--time-scale {time_scale!r} must be > 0")
             base = replace(base, time_scale=time_scale)
-        config = config_for(recording, base)
-        progress.update(task, description="matching")
-        result = synchronise(recording.frames, recording.states, config)
-        problem = implausible_epochs(
-            result.summary.state_epochs, result.summary.camera_epochs, recording.duration_ns()
+        matches, metadata = resync_file(
+            file,
+            target,
+            base,
+            image_motion=image_motion,
+            progress=lambda what, n: progress.update(task, description=what, advance=n),
         )
-        if problem is not None:
-            raise SyncError(
-                f"{str(file)!r}: {problem}; the ticks are corrupt: pass the original recording"
-            )
-        primary = next((t for t in recording.states if RANGE_VAR in t.values), None)
-        if primary is not None:
-            measured = measured_time_scale(
-                primary.tick_raw, primary.host_ns, config.nominal_tick_ns
-            )
-            problem = time_scale_problem(measured, config.time_scale)
-            if problem is not None:
-                raise SyncError(f"{str(file)!r}: {problem}")
-        progress.update(task, description="writing")
-        metadata = result.summary.to_metadata()
-        write_resynced(file, target, result.matches, metadata)
     typer.echo(f"wrote {target}")
-    typer.echo("\n".join(format_sync_quality(sync_quality(result.matches, metadata))))
+    typer.echo("\n".join(format_sync_quality(sync_quality(matches, metadata))))
+
+
+def resync_file(
+    file: Path,
+    target: Path,
+    base: SyncConfig,
+    *,
+    image_motion: bool = True,
+    progress: Callable[[str, int], None] | None = None,
+) -> tuple[tuple[SyncMatch, ...], dict[str, str]]:
+    """Match ``file`` again into ``target`` (may be ``file``: written atomically); its matches
+    and ``sync`` record. Raises SyncError when the ticks or the time scale are implausible."""
+    say = progress or (lambda _what, _n: None)
+    recording = read_recording(file, lambda n: say("reading", n), image_motion=image_motion)
+    config = config_for(recording, base)
+    say("matching", 0)
+    result = synchronise(recording.frames, recording.states, config)
+    problem = implausible_epochs(
+        result.summary.state_epochs, result.summary.camera_epochs, recording.duration_ns()
+    )
+    if problem is not None:
+        raise SyncError(
+            f"{str(file)!r}: {problem}; the ticks are corrupt: pass the original recording"
+        )
+    primary = next((t for t in recording.states if RANGE_VAR in t.values), None)
+    if primary is not None:
+        measured = measured_time_scale(primary.tick_raw, primary.host_ns, config.nominal_tick_ns)
+        problem = time_scale_problem(measured, config.time_scale)
+        if problem is not None:
+            raise SyncError(f"{str(file)!r}: {problem}")
+    say("writing", 0)
+    metadata = result.summary.to_metadata()
+    write_resynced(file, target, result.matches, metadata)
+    return result.matches, metadata
