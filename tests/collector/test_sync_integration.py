@@ -36,10 +36,10 @@ def test_online_equals_resync_and_the_flight_after_a_reboot_is_matched_right(
     tmp_path: Path, emulator_factory: list[Emulator]
 ) -> None:
     scale, record_s, reboot_s = 2.0, 22.0, 26.0
-    # no --duration: the emulator runs until stopped, so a slow connect on a loaded box only
-    # shifts the recorded window (the reboot at 26 s sim is then usually inside it)
+    # no --duration: the emulator runs until stopped; its clock starts at the recorder's
+    # connect, so a slow start-up on a loaded box cannot put the reboot before the recording
     emulator = start_emulator(
-        tmp_path, "--scenario", "u-turn", "--time-scale", str(scale),
+        tmp_path, "--scenario", "u-turn", "--time-scale", str(scale), "--start-on-connect",
         "--fault", "camera_drop=0.1", "--fault", "radio_loss=0.05",
         "--fault", f"stm32_reboot_s={reboot_s}",
     )  # fmt: skip
