@@ -18,6 +18,7 @@ import signal
 import socket
 import subprocess
 import time
+import zlib
 from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -26,8 +27,11 @@ from typing import cast
 import numpy as np
 import pandas as pd
 import pytest
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.Log_pb2 import Log
+from mcap.reader import make_reader
 
+from collector.recover import recover_file
 from schemas import topics
 from schemas.wire import LOG_BLOCKS, LOG_TICK_MODULUS
 from tests.collector.conftest import (
@@ -132,6 +136,7 @@ def _check_kill(
     assert proc.returncode in (0, 3), proc.stdout + proc.stderr
     frames = pd.read_parquet(emulator.truth / "frames.parquet")
     samples = pd.read_parquet(emulator.truth / "samples.parquet")
+    _judge_matches_and_losses(root, i, part, out, frames, samples)
     sent_old, missing, _ = _lost_old_frames(frames, out, killed_ns, emulator)
     assert sent_old >= MIN_OLD_FRAMES, (i, sent_old)  # not vacuous
     assert missing == 0, (i, sent_old, missing)
@@ -150,6 +155,73 @@ def _check_kill(
         assert sum(truth.values()) > 0, (i, spec.name)
         assert _coverage(truth, got) == 1.0, (i, spec.name)
     return sent_old, missing, len(messages[topics.CAMERA_IMAGE])
+
+
+def _by_seq(path: Path) -> dict[str, dict[int, bytes]]:
+    """Per topic: message sequence -> data (CRCs validated)."""
+    found: dict[str, dict[int, bytes]] = {}
+    with path.open("rb") as stream:
+        for _s, channel, message in make_reader(stream, validate_crcs=True).iter_messages():
+            found.setdefault(channel.topic, {})[message.sequence] = message.data
+    return found
+
+
+def _judge_matches_and_losses(
+    root: Path, i: int, part: Path, out: Path, frames: pd.DataFrame, samples: pd.DataFrame
+) -> None:
+    """The recovered file's /sync/match covers every kept frame and is resync's; what the
+    loss report says is lost, plus each topic's tail, is what the emulator sent and the file
+    lacks."""
+    report = recover_file(part, root / f"again-{i}.mcap")  # the report of the same recovery
+    kept = _by_seq(out)
+    camera = {seq: json.loads(d) for seq, d in kept[topics.CAMERA_FRAME].items()}
+    matches = [json.loads(d) for d in kept[topics.SYNC_MATCH].values()]
+    assert sorted(m["frame_seq"] for m in matches) == sorted(camera), i
+    resynced = root / f"resync-{i}.mcap"
+    done = subprocess.run(
+        [DRONET, "resync", str(out), "-o", str(resynced)],
+        capture_output=True, text=True, timeout=300, check=False,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    again = [json.loads(d) for d in _by_seq(resynced)[topics.SYNC_MATCH].values()]
+    assert sorted(again, key=lambda m: m["frame_seq"]) == sorted(
+        matches, key=lambda m: m["frame_seq"]
+    ), i
+    losses = {t.topic: t for t in report.losses}
+    # images: the truth's frames from this recorder's first on, that the file has no image of
+    crcs = {
+        zlib.crc32(CompressedImage.FromString(d).data) for d in kept[topics.CAMERA_IMAGE].values()
+    }
+    mine = frames[frames["latch_ns"] >= frames[frames["jpeg_crc32"].isin(crcs)]["latch_ns"].min()]
+    missing = set(mine[~mine["jpeg_crc32"].isin(crcs)]["tick"].tolist())
+    last_tick = max(f["tick"] for f in camera.values())
+    reported = {camera[s]["tick"] for s in losses[topics.CAMERA_IMAGE].lost_seq}
+    tail = {t for t in missing if t > last_tick}
+    assert missing == reported | tail and not reported & tail, (i, missing, reported, tail)
+    assert losses[topics.CAMERA_FRAME].lost == 0
+    # log blocks: a sample this recorder got no copy of, up to its last kept tick, is reported
+    for spec in LOG_BLOCKS:
+        topic = topics.log_block_topic(spec.name)
+        body = [json.loads(d) for d in kept[topic].values()]
+        got = {
+            (
+                b["tick_raw"],
+                round(
+                    float(
+                        b[BLOCK_KEY[spec.name].split(".")[0]][BLOCK_KEY[spec.name].split(".")[1]]
+                    ),
+                    3,
+                ),
+            )
+            for b in body
+        }
+        rows = samples[samples[BLOCK_KEY[spec.name]].notna()]
+        keys = _keys_of(rows, spec.name)
+        present = np.array([k in got for k in keys])
+        first_ns = rows["true_ns"][present].min()
+        last_tick = max(b["tick"] for b in body)
+        inside = (rows["true_ns"] >= first_ns) & (rows["tick"] <= last_tick) & ~present
+        assert int(inside.sum()) == losses[topic].lost, (i, spec.name)
 
 
 @pytest.mark.slow
