@@ -83,7 +83,8 @@ def assign_epochs(raw_ticks: I64, host_ns: I64, rule: EpochRule) -> EpochAssignm
 
 
 class EpochTracker:
-    """The causal state behind :func:`assign_epochs` (one message at a time, O(1) memory)."""
+    """The causal state behind :func:`assign_epochs` (one message at a time, O(1) memory): the
+    one epoch rule, stamping ``/stm32/*`` in the recorder and every sample in the engine."""
 
     __slots__ = ("_envelope_ns", "_epoch", "_max_tick", "_origin_host", "_rule", "_started")
 
@@ -104,7 +105,13 @@ class EpochTracker:
         return self._max_tick
 
     def push(self, raw_tick: int, host_ns: int) -> tuple[int, int, bool]:
-        """(unwrapped tick, epoch, accepted) of the next message in arrival order."""
+        """(unwrapped tick, epoch, accepted) of the next message in arrival order.
+
+        A late packet from before a wrap that preceded the epoch's first tick (raw 5, then raw
+        2^24 − 6) proves the counter had wrapped: the epoch's base moves up one modulus (tick
+        2^24 − 6, the next raw 7 is 2^24 + 7), so no tick is ever negative; the ticks before it
+        (at most ``reorder_ticks`` of them) keep the old base.
+        """
         rule = self._rule
         if raw_tick == 0:  # logs sent before the sync pulse all carry 0 (aideck-stream §2.6)
             return 0, max(self._epoch, 0), False
@@ -121,6 +128,10 @@ class EpochTracker:
         lateness_ticks = expected - tick
         if tick < self._max_tick - rule.reorder_ticks or abs(lateness_ticks) > rule.max_delay_ticks:
             return self._start(raw_tick, host_ns)
+        if tick < 0 and rule.modulus is not None:  # wrapped before the epoch's first tick
+            tick += rule.modulus
+            self._max_tick += rule.modulus
+            self._envelope_ns -= rule.modulus * nominal
         if tick > self._max_tick:
             self._envelope_ns += rule.drift_tolerance * nominal * (tick - self._max_tick)
             self._max_tick = tick

@@ -16,7 +16,7 @@ from collections import deque
 
 import numpy as np
 
-from collector.sync.clock import envelope_line, fit_plausible_line
+from collector.sync.clock import ClockLine, envelope_line, fit_plausible_line
 from collector.sync.model import EpochState, FrameStatus, SyncConfig
 from collector.sync.segment import SegmentInput, place_segment, window_line
 
@@ -78,6 +78,15 @@ class EpochClock:
             split = bisect.bisect_left(ep.frames, hi_tick, key=lambda f: f.clock_tick)
             core_frames = ep.frames[:split]
             window = win_frames + core_frames
+            if a == z and not window and ep.last_line is not None:
+                # nothing to place (a radio outage, or the ticks of a base moved by a wrap):
+                # what place_segment would do, without building the window
+                bound = self._bound(ep.last_line, hi_tick, ep.first_host_ns)
+                if not finishing and not self._ready(bound, state_watermark, frame_watermark):
+                    return
+                ep.next_segment = k + 1
+                ep.placed_frames = [f for f in ep.placed_frames if f.clock_tick >= hi_tick - w]
+                continue
             inp = SegmentInput(
                 core_lo_tick=lo_tick,
                 core_hi_tick=hi_tick,
@@ -117,7 +126,7 @@ class EpochClock:
                 ep.refined.setdefault(b, []).extend(rows)
             self.snapped += int(res.snapped.sum())
             self.placed_samples += int(res.core_samples.sum())
-            if res.line.samples >= 8:
+            if res.line.samples >= 8 and res.core_samples.any():
                 self.stats_period.append(res.period_ns)
                 self.stats_jitter.append(res.sample_jitter_ns)
                 if math.isfinite(res.frame_jitter_ns):
@@ -143,13 +152,20 @@ class EpochClock:
         frame_watermark: int,
     ) -> bool:
         """Whether every frame that could be consistent with this segment has arrived."""
+        bound = self._bound(window_line(inp), hi_tick, origin_ns)
+        return self._ready(bound, state_watermark, frame_watermark)
+
+    def _bound(self, line: ClockLine, hi_tick: int, origin_ns: int) -> float:
+        """The host time after which no frame can be consistent with the segment ending at
+        ``hi_tick`` on ``line``."""
         cfg = self.config
-        line = window_line(inp)
         slack = (max(cfg.consistency_ticks, cfg.max_delay_ticks) + 0.5) * line.slope_ns
-        bound = origin_ns + line.intercept_ns + line.slope_ns * hi_tick + slack
+        return origin_ns + line.intercept_ns + line.slope_ns * hi_tick + slack
+
+    def _ready(self, bound: float, state_watermark: int, frame_watermark: int) -> bool:
         if state_watermark < bound:
             return False
-        return frame_watermark >= bound or state_watermark >= bound + cfg.hold_host_ns
+        return frame_watermark >= bound or state_watermark >= bound + self.config.hold_host_ns
 
 
 class ReadCheck:

@@ -84,6 +84,7 @@ def test_online_equals_resync_and_the_flight_after_a_reboot_is_matched_right(
     after = 0
     for m in matched:
         true = truth.loc[m.frame_tick]
+        assert m.x_m is not None and m.y_m is not None, m
         assert np.hypot(m.x_m - true["x_m"], m.y_m - true["y_m"]) < 0.25, m
         assert m.residual_ns is not None and abs(m.residual_ns) <= 30_000_000
         after += m.state_epoch == 1
