@@ -87,7 +87,10 @@ FAULTS: dict[str, list[str]] = {
     "phantom SOI (tick 0xD8F0+)": [f"tick_start={0xD8FF - AT * 67}"],
     "nina_order B": ["nina_order=B"],
     "radio loss/dup/reorder": ["radio_loss=0.05", "radio_dup=0.02", "radio_reorder=0.05"],
+    "stm32 reboot early (4 s)": ["stm32_reboot_s=4"],
     f"stm32 reboot at {AT} s": [f"stm32_reboot_s={AT}"],
+    f"stm32 reboot near the end ({FLIGHT_S - 4} s)": [f"stm32_reboot_s={FLIGHT_S - 4}"],
+    "two stm32 reboots (5 s, 11 s)": ["stm32_reboot_s=5", "stm32_reboot_again_s=11"],
     "stm32 reboot drops link": [f"stm32_reboot_s={AT}", "stm32_reboot_drops_link=1"],
     "24-bit log tick wrap": [f"tick_start={(1 << 24) - AT * 67}"],
     f"lost edge pair at {AT} s": [f"stm32_lost_ticks_s={AT}"],
@@ -177,9 +180,10 @@ class Flight:
 
 def _fly(root: Path, index: int, name: str) -> Flight:
     """One flight; flown again (once) when the recorder came up after the timed faults."""
-    timed = any("_s=" in f for f in FAULTS[name])
+    timed = [float(f.split("=")[1]) for f in FAULTS[name] if "_s=" in f]
+    first_s = min(timed, default=AT)
     flight, up_sim_s, behind = _fly_once(root / "try1", index, name)
-    if timed and up_sim_s >= AT - 2:
+    if timed and up_sim_s >= first_s - 2:
         print(f"\n{name}: the recorder was up only at {up_sim_s:.1f} s (simulated); again")
         flight, up_sim_s, behind = _fly_once(root / "try2", index, name)
     elif behind and _matched_share(flight.path) < 0.3:
@@ -188,7 +192,7 @@ def _fly(root: Path, index: int, name: str) -> Flight:
         print(f"\n{name}: the emulator fell behind ({behind.strip()}); again")
         flight, up_sim_s, behind = _fly_once(root / "try2", index, name)
     # a timed fault must happen while recording (else its row proves nothing)
-    assert not timed or up_sim_s < AT - 2, (name, up_sim_s)
+    assert not timed or up_sim_s < first_s - 2, (name, up_sim_s)
     return flight
 
 
@@ -323,6 +327,7 @@ def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, 
         true = by_tick.loc[match["frame_tick"]]
         error = float(np.hypot(match["x_m"] - true["x_m"], match["y_m"] - true["y_m"]))
         wrong += error > POSE_TOLERANCE_M
+    after, after_matched, off_time = _after_reboots(flight, messages, images)
     labelled_all = ours.merge(truth.drop_duplicates("tick"), on="tick")
     labelled = labelled_all[labelled_all["range_valid"]]
     # against the geometry (information: the ToF holds each reading 50 ms, so at an edge of
@@ -353,6 +358,8 @@ def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, 
         "foreign_images": foreign,
         "matched": matched,
         "matched_wrongly": wrong,
+        "after_reboot": f"{after_matched}/{after}" if after else "-",
+        "wrong_time": off_time,
         "labels_agree": f"{agree}/{len(labelled)}",
         "labels_wrong": labels_wrong,
         "labels_ambiguous": ambiguous,
@@ -362,6 +369,39 @@ def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, 
         "counted": " ".join(f"{what}={got}" for what, got, _ in checks) or "-",
         "_checks": checks,
     }
+
+
+def _after_reboots(
+    flight: Flight, messages: dict[str, list[tuple[int, bytes]]], images: Counter[int]
+) -> tuple[int, int, int]:
+    """(intact frames exposed after an STM32 reboot's new sync pulse, of which matched, matched
+    frames whose state sample is not where the match says). Truth: the STM32 boots of
+    samples.parquet; the matched sample is the truth's of that tick nearest the exposure, which
+    must lie within the gap (30 ms) plus a tick: a counter offset one tick off moves every
+    post-reboot match 15 ms, so the median of those distances must also stay under 7.5 ms."""
+    truth = pd.read_parquet(flight.truth / "frames.parquet").drop_duplicates("tick")
+    samples = pd.read_parquet(flight.truth / "samples.parquet")
+    samples = samples[samples["range.front"].notna() & (samples["tick"] > 0)]
+    synced = samples[samples["epoch"] > 0].groupby("epoch")["true_ns"].min()
+    if synced.empty:
+        return 0, 0, 0
+    intact = truth[truth["jpeg_crc32"].astype(np.int64).isin(list(images))]
+    post = intact[intact["exposure_ns"] >= synced.min() + 30_000_000]
+    matches = [json.loads(d) for _t, d in messages[topics.SYNC_MATCH]]
+    by_tick = {m["frame_tick"]: m for m in matches if m["matched"]}
+    matched = [by_tick[t] for t in post["tick"] if t in by_tick]
+    exposure = post.set_index("tick")["exposure_ns"]
+    ticks = samples.groupby("tick")["true_ns"].apply(np.asarray).to_dict()
+    distances = []
+    wrong = 0
+    for m in matched:
+        when = ticks.get(m["state_tick"], np.array([np.inf]))
+        d = float(np.min(np.abs(when - exposure.loc[m["frame_tick"]])))
+        distances.append(d)
+        wrong += d > 45_000_000
+    if distances and float(np.median(distances)) > 7_500_000:
+        wrong = max(wrong, 1)
+    return len(post), len(matched), wrong
 
 
 def _metadata(path: Path) -> dict[str, dict[str, str]]:
@@ -440,8 +480,11 @@ def test_fault_matrix(tmp_path: Path) -> None:
         assert row["foreign_images"] == 0, row
         assert row["missing_from_dataset"] == 0, row
         assert row["damaged"] == row["damaged_logged"] == row["damaged_inspect"], row
-        assert row["matched_wrongly"] == 0, row
+        assert row["matched_wrongly"] == 0 and row["wrong_time"] == 0, row
         assert row["labels_wrong"] == 0, row
+        if row["after_reboot"] != "-":  # the flight after an STM32 reboot is matched
+            got, post = map(int, str(row["after_reboot"]).split("/"))
+            assert post >= 10 and got >= 0.95 * post, row
         # most intact frames get matched (a matcher that gives up would pass everything else)
         recorded = int(str(row["recorded"]))
         assert recorded < 30 or int(str(row["matched"])) >= 0.3 * recorded, row
