@@ -19,7 +19,7 @@ class StateSample:
     """One STM32 log packet of one block, as the recorder wrote it on ``/stm32/<block>``."""
 
     block: str  # LogConfig name, e.g. "range"
-    tick: int  # unwrapped GPIO tick (collector.sync.ticks)
+    tick: int  # unwrapped GPIO tick (collector.sync.clock.EpochTracker)
     tick_raw: int  # the 24-bit tick as received
     epoch: int  # STM32 clock epoch
     host_receive_ns: int  # ns since the Unix epoch

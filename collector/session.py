@@ -19,9 +19,10 @@ from collector.messages import LogLevel, tick_time_ns
 from collector.pilot.loop import SentSetpoint, setpoint_message
 from collector.pilot.run import PilotSettings
 from collector.radio import RadioSample
+from collector.sync.clock import EpochTracker
 from collector.sync.model import RANGE_VAR
+from collector.sync.online import matcher_config
 from collector.sync.quality import TickRateMeter, time_scale_problem
-from collector.sync.ticks import TickUnwrapper
 from schemas import topics
 from schemas.json_schemas import (
     CAMERA_FRAME_FILE,
@@ -30,7 +31,7 @@ from schemas.json_schemas import (
     load_schema,
     log_block_json_schema,
 )
-from schemas.wire import LOG_BLOCKS, TICK_PERIOD_NS, LogBlockSpec
+from schemas.wire import LOG_BLOCKS, LOG_TICK_MODULUS, TICK_PERIOD_NS, LogBlockSpec
 
 POSE_VARIABLES = ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "stateEstimate.yaw")
 
@@ -109,7 +110,9 @@ class RecordingSession:
         self.camera_counters = camera_counters
         self.config = config
         self.matcher = matcher
-        self.unwrapper = TickUnwrapper()
+        # the one epoch rule: the same tracker and settings the matcher runs on these samples
+        rule = matcher_config(config.metadata).epoch_rule(LOG_TICK_MODULUS)
+        self.epochs = EpochTracker(rule)
         # the matcher's time scale against the log's tick rate (checked once, after ~10 s)
         self.rate_block = next((b.name for b in config.blocks if RANGE_VAR in b.variables), None)
         self.rate = TickRateMeter()
@@ -161,24 +164,18 @@ class RecordingSession:
         self.sink.write(topics.COLLECTOR_LOG, data, log_time_ns=t_ns, publish_time_ns=t_ns)
 
     def _sample(self, raw: RadioSample) -> None:
-        epoch_before = self.unwrapper.epoch
-        unwrapped = self.unwrapper.unwrap(raw.tick_raw)
-        if unwrapped.epoch != epoch_before:
+        epoch_before = self.epochs.epoch
+        tick, epoch, _placed = self.epochs.push(raw.tick_raw, raw.host_receive_ns)
+        if epoch != epoch_before and epoch_before >= 0:
             self.log(
                 "warning",
-                f"epoch: STM32 tick went back to {raw.tick_raw} (reboot), epoch {unwrapped.epoch}",
+                f"epoch: STM32 tick {raw.tick_raw} does not continue epoch {epoch_before} "
+                f"(a reboot, or a host stalled over 1.5 s), epoch {epoch}",
                 raw.host_receive_ns,
             )
         if raw.block == self.rate_block and not self.rate_checked:
             self._check_tick_rate(raw.tick_raw, raw.host_receive_ns)
-        sample = StateSample(
-            raw.block,
-            unwrapped.tick,
-            raw.tick_raw,
-            unwrapped.epoch,
-            raw.host_receive_ns,
-            raw.values,
-        )
+        sample = StateSample(raw.block, tick, raw.tick_raw, epoch, raw.host_receive_ns, raw.values)
         t_dev = tick_time_ns(sample.tick)
         self.sink.write(
             topics.log_block_topic(sample.block),

@@ -72,6 +72,12 @@ def recorder_matcher(
     blocks: Sequence[LogBlockSpec], metadata: Mapping[str, Mapping[str, str]]
 ) -> RecorderMatcher:
     """The matcher ``record`` uses: default settings, the emulator's time scale if recorded."""
+    return RecorderMatcher(blocks, matcher_config(metadata))
+
+
+def matcher_config(metadata: Mapping[str, Mapping[str, str]]) -> SyncConfig:
+    """Default settings with the recording's emulator time scale (its epoch rule stamps the
+    recorder's ``/stm32/*`` too)."""
     raw = metadata.get(META_EMULATOR, {}).get("time_scale", "1")
     try:
         scale = float(raw)
@@ -79,4 +85,4 @@ def recorder_matcher(
         raise SyncError(f"emulator.time_scale {raw!r} is not a number; pass e.g. 10") from err
     if not scale > 0:
         raise SyncError(f"emulator.time_scale {raw!r} must be > 0")
-    return RecorderMatcher(blocks, SyncConfig(time_scale=scale))
+    return SyncConfig(time_scale=scale)

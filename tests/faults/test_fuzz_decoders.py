@@ -34,7 +34,7 @@ from collector.camera.frame import FrameStatus
 from collector.camera.stream import StreamDecoder
 from collector.matching import StateSample
 from collector.messages import log_block
-from collector.sync.ticks import TickUnwrapper
+from collector.sync.clock import EpochRule, EpochTracker
 from schemas.wire import LOG_BLOCKS, LOG_TICK_MODULUS, LOG_TOC, LogType, NinaOrder
 from tests.collector.gap8_stream import random_jpeg, split_jpeg, stream_writes
 from tests.conftest import property_settings
@@ -231,8 +231,8 @@ def test_crtp_log_packets_decode_exactly_or_fail_only_with_struct_error(
         offset += struct.calcsize(fmt)
         assert values[variable] == expected or (expected != expected and values[variable] != 0)
     # what the recorder writes: strict JSON, NaN/Infinity as null
-    unwrapped = TickUnwrapper().unwrap(timestamp)
-    body = log_block(StateSample(name, unwrapped.tick, tick, unwrapped.epoch, 0, values))
+    unwrapped, epoch, _ = EpochTracker(EpochRule()).push(timestamp, 0)
+    body = log_block(StateSample(name, unwrapped, tick, epoch, 0, values))
     doc = json.loads(body, parse_constant=_no_constants)
     for variable in spec.variables:
         group, _, leaf = variable.partition(".")
@@ -245,14 +245,23 @@ def _no_constants(name: str) -> None:
 
 
 @FUZZ
-@given(st.lists(st.integers(0, LOG_TICK_MODULUS - 1), min_size=1, max_size=300))
-def test_the_tick_unwrapper_keeps_the_raw_ticks_and_epochs_only_grow(raws: list[int]) -> None:
-    unwrapper = TickUnwrapper()
-    epoch = 0
-    for raw in raws:
-        out = unwrapper.unwrap(raw)
+@given(
+    st.lists(
+        st.tuples(st.integers(0, LOG_TICK_MODULUS - 1), st.integers(0, 3_000_000_000)),
+        min_size=1,
+        max_size=300,
+    )
+)
+def test_the_epoch_rule_keeps_the_raw_ticks_and_epochs_only_grow(
+    raws: list[tuple[int, int]],
+) -> None:
+    tracker = EpochTracker(EpochRule())
+    epoch, host = 0, 1_800_000_000_000_000_000
+    for raw, step_ns in raws:
+        host += step_ns
+        tick, out_epoch, _ = tracker.push(raw, host)
         # a late packet from just before a wrap that preceded the first one seen moves the
-        # epoch base up (collector/sync/ticks.py): no tick is ever negative
-        assert out.tick % LOG_TICK_MODULUS == raw and out.tick >= 0
-        assert out.epoch >= epoch
-        epoch = out.epoch
+        # epoch base up (collector.sync.clock.EpochTracker): no tick is ever negative
+        assert tick % LOG_TICK_MODULUS == raw and tick >= 0
+        assert out_epoch >= epoch
+        epoch = out_epoch
