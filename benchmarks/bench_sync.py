@@ -138,7 +138,7 @@ class Scores:
     exposure_p99_ms: float
     label_p50_ms: float  # |true time of the matched state sample − true exposure|
     label_p99_ms: float
-    across: int  # frames matched to a state from another epoch or beyond the gap
+    across: int  # frames matched to a state truly beyond twice the gap (another epoch, a gap)
 
 
 def _pct(x: np.ndarray) -> tuple[float, float]:
@@ -163,9 +163,10 @@ def score(
     exposure[known] = true.loc[frame_tick[known], "exposure_ns"].to_numpy()
     first_epoch = (state_epoch == 0) | np.isnan(state_epoch)
     ok = known & matched
-    exp_err = np.abs(t_exposure - exposure)[ok]
+    # device times count from tick 0 of the frame's STM32 epoch: the truth's, of the first one
+    exp_err = np.abs(t_exposure - exposure)[ok & first_epoch]
     label_err = np.abs(state_true_ns - exposure)[ok]
-    across = int(np.sum(ok & (~first_epoch | (np.abs(state_true_ns - exposure) > max_gap_ns * 2))))
+    across = int(np.sum(ok & (np.abs(state_true_ns - exposure) > max_gap_ns * 2)))
     return Scores(int(known.sum()), int(ok.sum()), *_pct(exp_err), *_pct(label_err), across)
 
 
@@ -181,6 +182,7 @@ def evaluate(mcap: Path, truth: Path, config: SyncConfig) -> tuple[Scores, Score
     tick = recording.frames.tick
     # true time of a matched state: the range-block sample with that tick nearest our estimate
     by_tick = range_block.groupby(["epoch", "tick"])["true_ns"].apply(np.asarray).to_dict()
+    exposure_of = frames_truth.drop_duplicates("tick").set_index("tick")["exposure_ns"]
 
     def ours(matches: list[SyncMatch] | tuple[SyncMatch, ...]) -> Scores:
         by_seq = {m.frame_seq: m for m in matches}
@@ -191,6 +193,14 @@ def evaluate(mcap: Path, truth: Path, config: SyncConfig) -> tuple[Scores, Score
         epoch = np.full(tick.size, np.nan)
         for i, m in enumerate(rows):
             if m is None or not m.matched or m.state_tick is None or m.t_state_ns is None:
+                continue
+            if m.state_epoch is not None:  # device times count from that epoch's tick 0
+                cands = by_tick.get((m.state_epoch, m.state_tick))
+                if cands is not None and int(tick[i]) in exposure_of.index:
+                    # the sample of that tick nearest the truth's exposure (1-2 per tick)
+                    true_exposure = float(exposure_of.loc[int(tick[i])])
+                    true_state[i] = cands[int(np.argmin(np.abs(cands - true_exposure)))]
+                    epoch[i] = m.state_epoch
                 continue
             for e in sorted({int(k[0]) for k in by_tick}):  # type: ignore[index]
                 cands = by_tick.get((e, m.state_tick))

@@ -31,25 +31,24 @@ def _record(late_ticks: int) -> bytes:
     )
     events: list[tuple[int, int, object]] = []
     for table in rec.states:
-        host = table.host_ns.copy()
+        hosts = table.host_ns.tolist()
         if table.spec.name == "range":  # one packet held back: it arrives late_ticks later
-            k = host.size // 8
-            host[k] = host[k] + late_ticks * 15 * MS
-        for r in range(host.size):
+            hosts[len(hosts) // 8] += late_ticks * 15 * MS
+        for r, host_ns in enumerate(hosts):
             values = {name: float(col[r]) for name, col in table.values.items()}
-            sample = RadioSample(table.spec.name, int(table.tick_raw[r]), values, int(host[r]))
-            events.append((int(host[r]), 0, sample))
+            sample = RadioSample(table.spec.name, int(table.tick_raw[r]), values, host_ns)
+            events.append((host_ns, 0, sample))
     jpegs = decoded_frames(rec.frames.seq.size, seed=3)
     for j, frame in enumerate(jpegs):
-        tick, host = int(rec.frames.tick[j]), int(rec.frames.host_ns[j])
-        events.append((host, 1, dataclasses.replace(frame, tick=tick, host_receive_ns=host)))
+        tick, at = int(rec.frames.tick[j]), int(rec.frames.host_ns[j])
+        events.append((at, 1, dataclasses.replace(frame, tick=tick, host_receive_ns=at)))
     events.sort(key=lambda e: (e[0], e[1]))
     stream, clock = io.BytesIO(), FakeClock()
     config = RecordConfig("udp://127.0.0.1:1", "tcp://127.0.0.1:1", Path(), "t")
-    sink = McapSink(stream, clock_ns=clock, chunk_size_bytes=8 * 1024 * 1024)  # type: ignore[arg-type]
+    sink = McapSink(stream, clock_ns=clock, chunk_size_bytes=8 * 1024 * 1024)
     session = RecordingSession(sink, config, recorder_matcher(config.blocks, {}), DecoderCounters)
-    for host, _kind, event in events:
-        clock.now_ns = host
+    for at, _kind, event in events:
+        clock.now_ns = at
         session.handle(event)  # type: ignore[arg-type]
     session.write_matches(session.matcher.finish() if session.matcher else [])
     sink.finish()
