@@ -24,6 +24,7 @@ class Faults:
     stm32_reboot_ms: int = 300  # how long the rebooting STM32 sends no log packets
     stm32_resync_ms: int = 600  # reboot -> its new reset pulse (logs carry tick 0 meanwhile)
     stm32_reboot_drops_link: bool = False  # the reboot closes the UDP port (cflib: link lost)
+    stm32_reboot_again_s: float = -1.0  # a second STM32 reboot at this simulated second
     tick_start: int = 0  # GPIO counters start here (0xFFFF00 → 24-bit wrap; 0xD8F0 → FF D8 trailer)
     nina_order: NinaOrder = NinaOrder.A  # where NINA puts FF D9: A legacy, B fixed firmware
     drift_ppm: float = 80.0  # GAP8 oscillator error (+ = slower ticks)
@@ -67,6 +68,7 @@ FAULT_HELP: dict[str, str] = {
     "stm32_resync_ms": "reboot -> its new reset pulse (its logs carry tick 0 meanwhile)",
     "stm32_reboot_drops_link": "1: the reboot closes the UDP port for stm32_reboot_ms, so cflib "
     "reports the link lost and the collector must reconnect (blocks are gone); 0: blocks survive",
+    "stm32_reboot_again_s": "a second STM32 reboot at this simulated second; <0 = never",
     "tick_start": "GPIO counters start here (0xFFFF00: 24-bit wrap soon; 0xD8F0: FF D8 trailer)",
     "nina_order": "where NINA puts FF D9: A (legacy, default) or B (fixed firmware)",
     "drift_ppm": "GAP8 oscillator error in ppm (+ = slower ticks)",

@@ -64,10 +64,9 @@ class Emulator(NinaLink):
         self._uplink_rng = self.drone.streams.uplink
         self._held_setpoint: bytes | None = None  # setpoint_reorder: waits for the next
         self._last_arrival_ns = -(1 << 62)
-        if faults.stm32_reboot_s >= 0:
-            self._reboot_ns: int | None = int(faults.stm32_reboot_s * 1e9)
-        else:
-            self._reboot_ns = None
+        self._reboots_ns = sorted(
+            int(s * 1e9) for s in (faults.stm32_reboot_s, faults.stm32_reboot_again_s) if s >= 0
+        )
         self.gap8 = Gap8(
             self.drone,
             Gap8Config(
@@ -237,11 +236,10 @@ class Emulator(NinaLink):
         self._selector.close()
 
     def _tick(self, now: int) -> None:
-        if self._reboot_ns is not None and now >= self._reboot_ns:
+        if self._reboots_ns and now >= self._reboots_ns[0]:
             # the STM32 reboots: no log packets for a while, then its counter restarts (clock)
-            back_ns = self._reboot_ns + self.config.faults.stm32_reboot_ms * 1_000_000
+            back_ns = self._reboots_ns.pop(0) + self.config.faults.stm32_reboot_ms * 1_000_000
             self.stm32.rebooting_until_ns = back_ns
-            self._reboot_ns = None
             if self.config.faults.stm32_reboot_drops_link:
                 self._radio_down_until_ns = back_ns
                 self._take_radio_down()

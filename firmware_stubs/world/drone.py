@@ -97,9 +97,10 @@ class Drone:
             self.streams.clock,
         )
         self._last_values: tuple[int, dict[str, float]] | None = None
-        if faults.stm32_reboot_s >= 0:
-            reboot_ns = int(faults.stm32_reboot_s * 1e9)
-            self.clock.stm32_reboot(reboot_ns, reboot_ns + faults.stm32_resync_ms * 1_000_000)
+        for reboot_s in (faults.stm32_reboot_s, faults.stm32_reboot_again_s):
+            if reboot_s >= 0:
+                reboot_ns = int(reboot_s * 1e9)
+                self.clock.stm32_reboot(reboot_ns, reboot_ns + faults.stm32_resync_ms * 1_000_000)
 
     def _true_range_m(self, t_ns: int) -> float:
         s = self.flight.state_at(t_ns)
