@@ -175,13 +175,17 @@ def _judge_matches_and_losses(
     report = recover_file(part, root / f"again-{i}.mcap")  # the report of the same recovery
     kept = _by_seq(out)
     camera = {seq: json.loads(d) for seq, d in kept[topics.CAMERA_FRAME].items()}
-    matches = [json.loads(d) for d in kept[topics.SYNC_MATCH].values()]
-    assert sorted(m["frame_seq"] for m in matches) == sorted(camera), i
     resynced = root / f"resync-{i}.mcap"
     done = subprocess.run(
         [DRONET, "resync", str(out), "-o", str(resynced)],
         capture_output=True, text=True, timeout=300, check=False,
     )  # fmt: skip
+    if "not recomputed" in report.sync:  # resync refuses the file too, for the same reason
+        # (an emulator catching up on a loaded box: its ticks ran faster than its time scale)
+        assert done.returncode == 2 and done.stderr.strip().split("': ", 1)[-1] in report.sync
+        return
+    matches = [json.loads(d) for d in kept[topics.SYNC_MATCH].values()]
+    assert sorted(m["frame_seq"] for m in matches) == sorted(camera), i
     assert done.returncode == 0, done.stderr
     again = [json.loads(d) for d in _by_seq(resynced)[topics.SYNC_MATCH].values()]
     assert sorted(again, key=lambda m: m["frame_seq"]) == sorted(
