@@ -100,7 +100,8 @@ def test_a_crash_in_the_flight_block_is_an_anomaly() -> None:
     flight = [
         (
             T0_NS + 3 + k * 50_000_000,
-            RadioSample("flight", k, {"supervisor.info": info, "ctrltarget.vx": 0.0}, 0),
+            # one STM32 counter for every block: the tick at that time (15 ms a tick)
+            RadioSample("flight", k * 50 // 15, {"supervisor.info": info, "ctrltarget.vx": 0.0}, 0),
         )
         for k, info in enumerate(infos)
     ]
