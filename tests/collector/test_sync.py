@@ -273,7 +273,8 @@ def test_matches_are_monotonic_within_the_gap_and_equal_the_oracle(
         nearest = np.flatnonzero(pool)[np.argmin(np.abs(range_true[pool] - exposure))]
         steps.setdefault(m.state_epoch, []).append(m.state_tick - int(range_ticks[nearest]))
     for epoch, d in steps.items():
-        assert max(map(abs, d)) <= 2 and abs(float(np.mean(d))) < 0.3, (epoch, d)
+        # per frame within the gap (2 ticks) and a lost sample's spacing; on average exact
+        assert max(map(abs, d)) <= 4 and abs(float(np.mean(d))) < 0.3, (epoch, d)
     if reboot is not None:  # after the STM32 reboot (its sync pulse 3.6 s later) frames match
         after = rec.frame_exposure_ns > (reboot + 3.6 + 0.5) * 1e9
         got = [m.matched for m, late in zip(res.matches, after, strict=True) if late]
