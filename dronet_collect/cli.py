@@ -16,6 +16,7 @@ from collector import __version__
 from collector import cli as collector_cli
 from collector.sync import cli as sync_cli
 from dronet_collect import demo_cli
+from dronet_collect.station import cli as station_cli
 from firmware_stubs import cli as firmware_cli
 from labeling import cli as labeling_cli
 from labeling.browse import cli as browse_cli
@@ -52,6 +53,7 @@ for sub_app in (
     browse_cli.app,
     sync_cli.app,
     demo_cli.app,
+    station_cli.app,
 ):
     app.add_typer(sub_app)
 

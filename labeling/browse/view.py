@@ -30,7 +30,7 @@ PLAY_POLL_S = 0.02  # the play thread's longest sleep; frames follow the recorde
 COLLISION_COLOR = (220, 40, 40)
 
 
-def _show_jpeg(handle: Any, jpeg: bytes, *, frustum: bool = False) -> bool:
+def show_jpeg(handle: Any, jpeg: bytes, *, frustum: bool = False) -> bool:
     """Show recorded JPEG bytes; True when sent as they are.
 
     viser's public setter takes an array and re-encodes it, so the bytes go into the handle's
@@ -308,14 +308,14 @@ class BrowseApp(BrowseLayout):
             return
         i = state.frame_index
         jpeg = self._source.jpeg(track.acquisition_id, i)
-        _show_jpeg(self._image, jpeg)
+        show_jpeg(self._image, jpeg)
         if track.has_pose and np.isfinite(track.x_m[i]):
             wxyz, position = bs.camera_pose(
                 track.x_m[i], track.y_m[i], track.z_m[i], np.nan_to_num(track.yaw_deg[i])
             )
             self._frustum.wxyz = wxyz
             self._frustum.position = position
-            _show_jpeg(self._frustum, jpeg, frustum=True)
+            show_jpeg(self._frustum, jpeg, frustum=True)
         _set_value(self._slider, i)
         self._info.content = bs.describe_frame(state, track)
         edit = bs.frame_edit(state, int(track.frame_seq[i]))

@@ -212,7 +212,7 @@ def load_acquisition(path: Path, *, with_states: bool = False) -> Acquisition:
     try:
         camera = {int(doc["seq"]): doc for doc in docs.get(topics.CAMERA_FRAME, [])}
         matches = {int(doc["frame_seq"]): doc for doc in docs.get(topics.SYNC_MATCH, [])}
-        frames = _frame_table(camera, matches)
+        frames = frame_table(camera, matches)
     except (KeyError, TypeError, ValueError) as err:
         raise _damaged(path, err) from err
     states = _states(raw, _block_topics(summary), path) if with_states else None
@@ -287,7 +287,7 @@ def _decode_json_array(blob: bytes) -> Any:
         return json.loads(blob)
 
 
-def _frame_table(
+def frame_table(
     camera: dict[int, dict[str, Any]], matches: dict[int, dict[str, Any]]
 ) -> pd.DataFrame:
     """One row per frame that has both a /camera/frame and a /sync/match message."""

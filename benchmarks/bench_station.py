@@ -1,0 +1,252 @@
+"""Collection station: frame received by the recorder -> rendered in Chromium, p50/p95, at the
+paper's 10 frame/s and at 4x (target p95 <= 100 ms); and the recorder's headroom with the
+console open against closed, same run (target: open >= 90 % of closed).
+
+Real processes on loopback: ``emulate --time-scale K`` and ``collect``; Debian's headless
+Chromium through Playwright. Latency: the page's camera ``<img>`` is watched (MutationObserver,
+then ``img.decode()``); the caption names the frame (``frame N``), updated with the image in
+one batch; "received" is that frame's ``/camera/frame`` log time in the acquisition's MCAP
+(``host_receive_ns``, the wall clock Chromium's ``performance.timeOrigin + now()`` reads too).
+Headroom: the replay emulator at each scale, one acquisition of ``--wall-s`` with no tab or one
+tab open; "lossless" = every frame and log packet the emulator sent between the acquisition's
+first and last one is in it (JPEG CRC-32, tick); and the station's CPU seconds per simulated s.
+
+    .venv/bin/python benchmarks/bench_station.py                # latency 1x, 4x; headroom
+    .venv/bin/python benchmarks/bench_station.py --quick        # 1x latency, one scale
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+import tempfile
+import time
+import zlib
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow.parquet as pq
+from _flights import REPLAY_EMULATE, cpu_seconds, write_result
+from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
+from mcap.reader import make_reader
+
+from collector import emulated
+from schemas import topics
+
+ROOT = Path(__file__).resolve().parents[1]
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader",
+    "--use-angle=swiftshader", "--no-first-run", "--disable-background-networking",
+]  # fmt: skip
+READY = "collect ready url="
+TARGET_P95_MS = 100.0
+WATCH_JS = """() => {
+  window.__shown = [];
+  const caption = () => {
+    const m = document.body.innerText.match(/frame (\\d+) /);
+    return m ? Number(m[1]) : -1;
+  };
+  const watch = (img) => new MutationObserver(() => {
+    const seq = caption();
+    img.decode().then(() => requestAnimationFrame(() => window.__shown.push(
+      [seq, performance.timeOrigin + performance.now()]))).catch(() => {});
+  }).observe(img, {attributes: true, attributeFilter: ["src"]});
+  const find = () => {
+    const img = document.querySelector('img[src^="blob:"]');
+    if (img) watch(img); else setTimeout(find, 50);
+  };
+  find();
+}"""
+
+
+class Station:
+    def __init__(self, emulator: emulated.EmulatorProcess, out: Path, scale: float) -> None:
+        command = [*emulated.dronet_command(), "collect", "--out", str(out), "--port", "0"]
+        command += ["--radio", emulator.radio_uri, "--camera", emulator.camera_uri]
+        command += ["--meta", f"emulator.time_scale={scale:g}", "--connect-timeout", "30"]
+        self.proc = subprocess.Popen(
+            command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, cwd=ROOT
+        )
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            if line.startswith(READY):
+                self.url = line.removeprefix(READY).split()[0]
+                break
+        else:
+            raise RuntimeError("collect exited before it was ready")
+
+    def stop(self) -> None:
+        self.proc.terminate()
+        self.proc.wait(60)
+
+
+def _frame_times(path: Path) -> dict[int, int]:
+    with path.open("rb") as stream:
+        reader = make_reader(stream)
+        return {
+            m.sequence: m.log_time for _, _, m in reader.iter_messages(topics=[topics.CAMERA_FRAME])
+        }
+
+
+def _record(page: Any, seconds: float) -> None:
+    page.get_by_role("button", name="● Record").click()
+    page.wait_for_function("() => document.body.innerText.includes('REC acq-')", timeout=60_000)
+    time.sleep(seconds)
+    page.get_by_role("button", name="■ Stop").click()
+    page.wait_for_function(
+        "() => (document.querySelector('#summary-card') || {innerText: ''})"
+        ".innerText.includes('duration')",
+        timeout=120_000,
+    )
+    page.get_by_role("button", name="Keep").click()
+
+
+def latency(tmp: Path, browser: Any, scale: float, seconds: float) -> dict[str, Any]:
+    emulator = emulated.start_emulator(
+        ["--time-scale", f"{scale:g}"], tmp / f"lat{scale:g}.truth", tmp / f"lat{scale:g}.log"
+    )
+    session = tmp / f"latency-{scale:g}x"
+    station = Station(emulator, session, scale)
+    try:
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        page.goto(station.url)
+        page.wait_for_function("() => document.body.innerText.includes('frame ')", timeout=60_000)
+        page.evaluate(WATCH_JS)
+        _record(page, seconds)
+        shown = page.evaluate("() => window.__shown")
+        page.close()
+    finally:
+        station.stop()
+        emulator.stop()
+    received = _frame_times(next(session.glob("acq-*.mcap")))
+    lat = np.array(
+        [t_ms - received[seq] / 1e6 for seq, t_ms in shown if seq in received], dtype=np.float64
+    )
+    return {
+        "time_scale": scale,
+        "frames_per_s": 10.0 * scale,
+        "frames_received": len(received),
+        "frames_rendered": int(lat.shape[0]),
+        "p50_ms": float(np.percentile(lat, 50)) if lat.size else None,
+        "p95_ms": float(np.percentile(lat, 95)) if lat.size else None,
+        "max_ms": float(lat.max()) if lat.size else None,
+    }
+
+
+def _kept(mcap: Path, truth: Path) -> dict[str, Any]:
+    """Sent vs kept between the acquisition's first and last frame / log packet."""
+    frames = pq.read_table(truth / "frames.parquet", columns=["jpeg_crc32"]).column(0)
+    samples = pq.read_table(truth / "samples.parquet", columns=["tick"]).column(0)
+    sent_crcs = [int(c) for c in frames.to_pylist()]
+    sent_ticks = [int(t) & 0xFFFFFF for t in samples.to_pylist()]
+    crcs: Counter[int] = Counter()
+    ticks: Counter[int] = Counter()
+    with mcap.open("rb") as stream:
+        for _, channel, message in make_reader(stream).iter_messages():
+            if channel.topic == topics.CAMERA_IMAGE:
+                image = CompressedImage()
+                image.ParseFromString(message.data)
+                crcs[zlib.crc32(image.data)] += 1
+            elif channel.topic.startswith(topics.STM32_PREFIX) and channel.topic != topics.STM32_POSE:
+                ticks[int(json.loads(message.data)["tick_raw"])] += 1
+
+    def window(sent: list[int], kept: Counter[int]) -> tuple[int, int]:
+        idx = [i for i, v in enumerate(sent) if v in kept]
+        if not idx:
+            return len(sent), 0
+        span = sent[idx[0] : idx[-1] + 1]
+        return len(span), sum((Counter(span) & kept).values())
+
+    f_sent, f_kept = window(sent_crcs, crcs)
+    s_sent, s_kept = window(sent_ticks, ticks)
+    return {"frames_sent": f_sent, "frames_kept": f_kept, "samples_sent": s_sent,
+            "samples_kept": s_kept, "lossless": f_sent == f_kept and s_sent == s_kept}  # fmt: skip
+
+
+def headroom(tmp: Path, browser: Any, scale: float, wall_s: float, console: bool) -> dict[str, Any]:
+    name = f"head{scale:g}{'open' if console else 'closed'}"
+    emulator = emulated.start_emulator(
+        ["--time-scale", f"{scale:g}", "--scenario", "u-turn"],
+        tmp / f"{name}.truth",
+        tmp / f"{name}.log",
+        program=[sys.executable, str(REPLAY_EMULATE)],
+    )
+    session = tmp / name
+    station = Station(emulator, session, scale)
+    page = None
+    try:
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        page.goto(station.url)
+        page.wait_for_function("() => document.body.innerText.includes('frame ')", timeout=60_000)
+        page.get_by_role("button", name="● Record").click()
+        page.wait_for_function("() => document.body.innerText.includes('REC acq-')", timeout=60_000)
+        if not console:
+            page.close()
+            page = None
+        cpu0, t0 = cpu_seconds(station.proc.pid), time.perf_counter()
+        time.sleep(wall_s)
+        cpu, elapsed = cpu_seconds(station.proc.pid) - cpu0, time.perf_counter() - t0
+        if page is None:
+            page = browser.new_page(viewport={"width": 1400, "height": 900})
+            page.goto(station.url)
+            page.wait_for_function(
+                "() => document.body.innerText.includes('REC acq-')", timeout=60_000
+            )
+        page.get_by_role("button", name="■ Stop").click()
+        page.wait_for_function(
+            "() => (document.querySelector('#summary-card') || {innerText: ''})"
+            ".innerText.includes('duration')",
+            timeout=120_000,
+        )
+        page.close()
+    finally:
+        station.stop()
+        emulator.stop()
+    result = _kept(next(session.glob("acq-*.mcap")), emulator.truth)
+    return {"time_scale": scale, "console_open": console, "wall_s": elapsed,
+            "station_cpu_s_per_sim_s": cpu / (elapsed * scale), **result}  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--seconds", type=float, default=30.0, help="wall s per latency run")
+    parser.add_argument("--wall-s", type=float, default=20.0, help="wall s per headroom run")
+    parser.add_argument("--scales", type=float, nargs="*", default=[10.0, 20.0, 30.0])
+    args = parser.parse_args()
+    from playwright.sync_api import sync_playwright
+
+    results: dict[str, Any] = {"latency": [], "headroom": []}
+    with tempfile.TemporaryDirectory(prefix="bench-station-") as tmp_name, sync_playwright() as p:
+        tmp = Path(tmp_name)
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+        for scale in (1.0,) if args.quick else (1.0, 4.0):
+            row = latency(tmp, browser, scale, args.seconds)
+            results["latency"].append(row)
+            print(json.dumps(row), flush=True)
+        for scale in args.scales[:1] if args.quick else args.scales:
+            for console in (False, True):
+                row = headroom(tmp, browser, scale, args.wall_s, console)
+                results["headroom"].append(row)
+                print(json.dumps(row), flush=True)
+        browser.close()
+    best = {
+        open_: max(
+            (r["time_scale"] for r in results["headroom"]
+             if r["console_open"] is open_ and r["lossless"]), default=0.0,
+        )
+        for open_ in (False, True)
+    }  # fmt: skip
+    results["lossless_scale"] = {"closed": best[False], "open": best[True]}
+    results["target_p95_ms"] = TARGET_P95_MS
+    print(json.dumps(results["lossless_scale"]))
+    print(f"wrote {write_result('station', results)}")
+
+
+if __name__ == "__main__":
+    main()

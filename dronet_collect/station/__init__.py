@@ -1,0 +1,1 @@
+"""The collection station: ``dronet-collect collect`` (live link, console, acquisitions)."""

@@ -1,0 +1,532 @@
+"""Adapter. The collection station: one live link for the session, acquisitions started and
+stopped on it (Record / Stop, then Keep / Discard), the console fed without ever blocking it.
+
+Threads: the link's dispatcher (hot path: the acquisition writes; the console subscriber only
+appends to bounded drop-oldest queues), the console thread (labels, plots, page updates) and
+viser's callback pool (buttons), serialised by one lock for the session's state.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import threading
+import time
+import traceback
+from collections import deque
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Protocol
+
+import viser
+
+from collector.acquisition import Acquisition
+from collector.camera.frame import DecodedFrame
+from collector.errors import RecordingError
+from collector.live import LinkConfig, LinkEvent, LiveLink, LogEvent
+from collector.matching import FrameEvent, MatchMessage, StateSample
+from collector.radio import RadioSample
+from collector.session import RecordConfig
+from collector.sync.online import RecorderMatcher, recorder_matcher
+from collector.sync.ticks import TickUnwrapper
+from dronet_collect.station.monitor import Monitor
+from dronet_collect.station.session import SessionFolder, Status, acquisition_id
+from dronet_collect.station.view import Callbacks, ConsoleView, Summary
+from labeling.build.config import BuildConfig
+from schemas import topics
+from schemas.acquisition import Characteristics
+from schemas.errors import ConfigError, DronetError
+
+FEED_EVENTS = 8192  # console queue (drop-oldest): ~20 s of events at 1x
+WINDOW_S = 20.0  # plots show the last 20 s
+FRAME_PERIOD_S = 0.005  # the console thread's longest wait for a new frame
+PLOT_PERIOD_S = 0.2
+PATH_PERIOD_S = 1.0
+FRUSTUM_PERIOD_S = 0.5
+LABEL_PERIOD_S = 0.25
+
+
+class Pilot(Protocol):
+    """What the station needs from the pilot layer (arm, take off, land, kill, page keys)."""
+
+    def arm(self) -> None: ...
+
+    def take_off(self) -> None: ...
+
+    def land(self) -> None: ...
+
+    def kill(self) -> None: ...
+
+    def set_keys(self, held: str) -> None: ...
+
+    def status_line(self) -> str: ...
+
+    def close(self) -> None: ...
+
+
+class ConsoleFeed:
+    """The console's link subscriber: appends, never blocks; the oldest events drop first."""
+
+    def __init__(self) -> None:
+        self.events: deque[LinkEvent] = deque(maxlen=FEED_EVENTS)
+        self.frame = threading.Event()
+        self.dropped = 0
+
+    def handle(self, event: LinkEvent) -> None:
+        if len(self.events) == FEED_EVENTS:
+            self.dropped += 1
+        self.events.append(event)
+        if isinstance(event, DecodedFrame):
+            self.frame.set()
+
+    def idle(self) -> None:
+        pass
+
+
+class LiveMatcher:
+    """The build's matching on the live link, for labels while nothing is recorded."""
+
+    def __init__(self, matcher: RecorderMatcher) -> None:
+        self._matcher = matcher
+        self._unwrap = TickUnwrapper()
+
+    def add(self, event: LinkEvent) -> Sequence[MatchMessage]:
+        if isinstance(event, RadioSample):
+            u = self._unwrap.unwrap(event.tick_raw)
+            sample = StateSample(
+                event.block, u.tick, event.tick_raw, u.epoch, event.host_receive_ns, event.values
+            )
+            return self._matcher.add_state(sample)
+        if isinstance(event, DecodedFrame):
+            return self._matcher.add_frame(
+                FrameEvent(
+                    event.seq,
+                    event.tick,
+                    event.epoch,
+                    event.host_receive_ns,
+                    event.status.value,
+                    event.jpeg if event.status.value != "undecodable" else b"",
+                    event.host_first_byte_ns,
+                )
+            )
+        return ()
+
+
+@dataclass
+class StationConfig:
+    out: Path
+    radio_uri: str
+    camera_uri: str
+    build: BuildConfig = field(default_factory=BuildConfig)
+    records: Mapping[str, Mapping[str, str]] = field(default_factory=dict)  # --meta record.k=v
+    host: str = "127.0.0.1"
+    port: int = 0
+    connect_timeout_s: float = 10.0
+
+
+@dataclass
+class _Recording:
+    acquisition: Acquisition
+    acquisition_id: str
+    matches: deque[Sequence[MatchMessage]]
+
+
+class Station:
+    """The running station; public methods are what the page's controls call."""
+
+    def __init__(self, config: StationConfig, *, pilot: Pilot | None = None) -> None:
+        self.config = config
+        self.folder = SessionFolder(config.out)
+        self.folder.create()
+        self._lock = threading.RLock()
+        self._match_lock = threading.Lock()
+        self._stop = threading.Event()
+        self.pilot = pilot
+        self.link = LiveLink(
+            LinkConfig(
+                config.radio_uri, config.camera_uri, connect_timeout_s=config.connect_timeout_s
+            )
+        )
+        time_scale = _time_scale(config.records)
+        self.monitor = Monitor(config.build, blocks=self.link.config.blocks, time_scale=time_scale)
+        self.feed = ConsoleFeed()
+        self._live: LiveMatcher | None = self._new_live_matcher()
+        self._live_matches: list[MatchMessage] = []
+        self.recording: _Recording | None = None
+        self.summary: Summary | None = None
+        self.pending: str | None = None  # stopped, not yet kept or discarded
+        self.characteristics: dict[str, str] = {}  # the id -> one-line description
+        self.server = viser.ViserServer(
+            host=config.host, port=config.port, label="dronet-collect collect", verbose=False
+        )
+        self.view = ConsoleView(
+            self.server,
+            Callbacks(
+                record=self._guard(self.record),
+                stop=self._guard(self.stop),
+                keep=self._guard(self.keep),
+                discard=self._guard(self.discard),
+                kill=self._guard(self.kill),
+                arm=self._guard(self._pilot_call("arm")),
+                take_off=self._guard(self._pilot_call("take_off")),
+                land=self._guard(self._pilot_call("land")),
+                keys=self.set_keys,
+                form_changed=lambda: None,
+            ),
+            threshold_mm=float(config.build.collision.threshold_mm),
+            window_s=WINDOW_S,
+        )
+        self.server.on_client_disconnect(lambda _client: self._client_left())
+        remembered = self.folder.last_characteristics()
+        if remembered is not None:
+            self.view.set_form(remembered)
+        for entry in self.folder.entries():
+            if entry.status in (Status.KEPT, Status.DISCARDED):
+                self.characteristics[entry.acquisition_id] = _describe_file(entry.path)
+        self._render_session()
+        self._console = threading.Thread(target=self._console_loop, name="console", daemon=True)
+
+    # ------------------------------------------------------------------ lifetime
+    @property
+    def port(self) -> int:
+        return int(self.server.get_port())
+
+    def connect(self, cancel: threading.Event | None = None) -> None:
+        self.link.connect(cancel=cancel)
+        self.link.subscribe(self.feed)
+        self.link.start()
+        self._console.start()
+
+    def close(self) -> None:
+        """Finish a running acquisition (complete file), then stop everything."""
+        with self._lock:
+            if self.recording is not None:
+                try:
+                    self.stop()
+                except DronetError as err:
+                    self.monitor.log_lines.append(f"error: {err}")
+        if self.pilot is not None:
+            self.pilot.close()
+        self.link.close()
+        self._stop.set()
+        if self._console.is_alive():
+            self._console.join(timeout=5)
+        self.server.stop()
+
+    # ------------------------------------------------------------------ controls
+    def record(self) -> str:
+        """Start the next acquisition on the live link; its id."""
+        with self._lock:
+            if self.recording is not None:
+                return self.recording.acquisition_id
+            characteristics = self._form_characteristics()
+            if self.pending is not None:
+                self._decide("kept")
+            number = self.folder.next_number()
+            acq = acquisition_id(number)
+            records: dict[str, Mapping[str, str]] = {
+                name: dict(r) for name, r in self.config.records.items()
+            }
+            records[topics.META_ACQUISITION] = characteristics.to_metadata()
+            record_config = RecordConfig(
+                radio_uri=self.config.radio_uri,
+                camera_uri=self.config.camera_uri,
+                out_dir=self.folder.root,
+                name=acq,
+                metadata=records,
+                blocks=self.link.config.blocks,
+            )
+            matches: deque[Sequence[MatchMessage]] = deque()
+            acquisition = Acquisition(
+                self.link,
+                record_config,
+                recorder_matcher(record_config.blocks, records),
+                on_matches=matches.append,
+            )
+            with self._match_lock:
+                self._live = None
+                self._live_matches = []
+                self.monitor.start_tally()
+            self.recording = _Recording(acquisition, acq, matches)
+            self.summary = None
+            self.characteristics[acq] = _describe(characteristics)
+            self.link.subscribe(acquisition)
+            self.link.post("info", f"record: {acq} started")
+            self._render_session()
+            return acq
+
+    def stop(self) -> Summary | None:
+        """Finish the acquisition (complete MCAP), show its summary; Keep or Discard next."""
+        with self._lock:
+            rec = self.recording
+            if rec is None:
+                return None
+            self.link.post("info", f"record: {rec.acquisition_id} stopped")
+            self.link.detach(rec.acquisition)  # after the stop line and all before it
+            self.recording = None
+            try:
+                result = rec.acquisition.finish()
+            finally:
+                with self._match_lock:
+                    self._drain_matches(rec)
+                    tally = self.monitor.end_tally()
+                    self._live = self._new_live_matcher()
+            n = result.frames
+            labelled = tally.labelled if tally else 0
+            matched = sum(1 for x in (tally.labels.values() if tally else ()) if x.dropped != "unmatched")
+            self.summary = Summary(
+                acquisition_id=rec.acquisition_id,
+                seconds=result.seconds,
+                frames=n,
+                matched_share=matched / n if n else float("nan"),
+                collision_share=(tally.collision / labelled) if tally and labelled else float("nan"),
+                zero_yaw_share=(tally.zero_yaw / labelled) if tally and labelled else float("nan"),
+                anomalies=result.camera.anomalies,
+                link_losses=result.radio_losses + result.camera_losses,
+            )
+            self.pending = rec.acquisition_id
+            if tally is not None:
+                self.view.render_labels(*tally.series())
+            self._render_session()
+            return self.summary
+
+    def keep(self) -> None:
+        with self._lock:
+            if self.pending is not None:
+                self._decide("kept")
+                self._render_session()
+
+    def discard(self) -> None:
+        with self._lock:
+            if self.pending is not None:
+                self.folder.discard(self.pending)
+                self._decide("discarded")
+                self._render_session()
+
+    def kill(self) -> None:
+        if self.pilot is None:
+            self.link.post("warning", "kill: no pilot in this station (--pilot none)")
+            return
+        self.pilot.kill()
+
+    def set_keys(self, held: str) -> None:
+        if self.pilot is not None:
+            self.pilot.set_keys(held)
+
+    # ------------------------------------------------------------------ internals
+    def _decide(self, decision: str) -> None:
+        if self.summary is not None and self.summary.acquisition_id == self.pending:
+            self.summary = replace(self.summary, decided=decision)
+        self.pending = None
+
+    def _pilot_call(self, name: str) -> Callable[[], None]:
+        def call() -> None:
+            if self.pilot is None:
+                self.link.post("warning", f"{name}: no pilot in this station (--pilot none)")
+                return
+            getattr(self.pilot, name)()
+
+        return call
+
+    def _client_left(self) -> None:
+        """A tab closed: released keys only (never a kill); the page says so."""
+        if self.pilot is not None:
+            self.pilot.set_keys("")
+        self.link.post("info", "console: a browser tab disconnected (not a kill)")
+
+    def _guard(self, action: Callable[[], object]) -> Callable[[], None]:
+        """A control that reports failures in the page (a bug also keeps its traceback)."""
+
+        def callback() -> None:
+            try:
+                action()
+            except DronetError as err:
+                self._notify(str(err))
+            except Exception as err:
+                self._notify(f"internal error: {err!r}")
+                traceback.print_exc()
+
+
+        return callback
+
+    def _notify(self, text: str) -> None:
+        self.monitor.log_lines.append(f"error: {text}")
+        for client in self.server.get_clients().values():
+            client.add_notification("error", text, color="red", auto_close_seconds=8.0)
+
+    def _form_characteristics(self) -> Characteristics:
+        values = self.view.form_values()
+        if not values["date"]:
+            values["date"] = dt.datetime.now(dt.UTC).date().isoformat()
+        try:
+            dt.date.fromisoformat(values["date"])
+        except ValueError as err:
+            raise ConfigError(f"date {values['date']!r} is not YYYY-MM-DD") from err
+        return Characteristics.from_metadata(values)
+
+    def _new_live_matcher(self) -> LiveMatcher:
+        return LiveMatcher(recorder_matcher(self.link.config.blocks, self.config.records))
+
+    def _drain_matches(self, rec: _Recording) -> None:
+        found: list[MatchMessage] = []
+        while rec.matches:
+            found.extend(rec.matches.popleft())
+        if found:
+            self.monitor.add_matches(found)
+
+    def _render_session(self) -> None:
+        recording = self.recording is not None
+        self.view.set_recording(recording)
+        self.view.render_summary(self.summary, self.pending is not None)
+        entries = self.folder.entries()
+        if self.recording is not None:
+            entries = [
+                e if e.acquisition_id != self.recording.acquisition_id else replace(
+                    e, status=Status.RECORDING
+                )
+                for e in entries
+            ]
+        if self.pending is not None:
+            entries = [
+                e if e.acquisition_id != self.pending else replace(e, status=Status.REVIEW)
+                for e in entries
+            ]
+        self.view.render_acquisitions(entries, self.characteristics)
+
+    # ------------------------------------------------------------------ console thread
+    def _console_loop(self) -> None:
+        next_plot = next_path = next_frustum = next_label = 0.0
+        shown_seq = shown_labels = -1
+        while not self._stop.is_set():
+            self.feed.frame.wait(FRAME_PERIOD_S)
+            self.feed.frame.clear()
+            try:
+                now_s = time.monotonic()
+                label = now_s >= next_label
+                if label:
+                    next_label = now_s + LABEL_PERIOD_S
+                self._console_turn(label)
+                latest = self.monitor.latest
+                if latest is not None and latest.seq != shown_seq:
+                    shown_seq = latest.seq
+                    self.view.render_frame(latest.seq, latest.jpeg, self._caption(latest.seq))
+                now_s = time.monotonic()
+                if now_s >= next_plot:
+                    next_plot = now_s + PLOT_PERIOD_S
+                    now = time.time_ns()
+                    self.view.render_plots(self.monitor.window(now, WINDOW_S))
+                    self.view.render_sync(self.monitor.link_status(now))
+                    self._render_status()
+                if now_s >= next_path:
+                    next_path = now_s + PATH_PERIOD_S
+                    found = self.monitor.tally_series()
+                    if found is not None and found[0] != shown_labels:
+                        shown_labels = found[0]
+                        self.view.render_labels(*found[1])
+                    self.view.render_path(*self.monitor.path_points())
+                if now_s >= next_frustum:
+                    next_frustum = now_s + FRUSTUM_PERIOD_S
+                    self.view.render_frustum(
+                        self.monitor.pose, latest.jpeg if latest is not None else b""
+                    )
+            except Exception as err:  # noqa: BLE001 - the console must outlive a bad frame
+                self.monitor.log_lines.append(f"console error: {err!r}")
+                traceback.print_exc()
+
+    def _console_turn(self, label: bool) -> None:
+        """Take the feed's events; label the matched frames when ``label`` (batched: the
+        build's code costs per call, not per frame)."""
+        events = self.feed.events
+        while events:
+            event = events.popleft()
+            self.monitor.add(event)
+            with self._match_lock:
+                if self._live is not None:
+                    found = self._live.add(event)
+                    if found:
+                        self._live_matches.extend(found)
+        if not label:
+            return
+        with self._match_lock:
+            if self._live_matches:
+                found, self._live_matches = self._live_matches, []
+                self.monitor.add_matches(found)
+            rec = self.recording
+            if rec is not None:
+                self._drain_matches(rec)
+
+    def _caption(self, seq: int) -> str:
+        p = self.monitor.provisional()
+        now = ""
+        if p is not None:
+            mm, collision, yaw, dps = p
+            now = (
+                f" · now: ToF {mm:.0f} mm → **{'collision' if collision else 'free'}**, "
+                f"yaw {yaw:+.2f} ({dps:+.0f} deg/s)"
+            )
+        return f"frame {seq}{now or ' · no ToF yet'}"
+
+    def _render_status(self) -> None:
+        rec = self.recording
+        link = "link **up**" if self.link.losses == 0 else f"link up ({self.link.losses} losses)"
+        if rec is not None:
+            state = f"● **REC {rec.acquisition_id}** {rec.acquisition.elapsed_s:.0f} s"
+        else:
+            state = "not recording"
+        pilot = self.pilot.status_line() if self.pilot is not None else "pilot: none"
+        self.view.render_markdown(self.view.status, f"{link} · {state} · {pilot}")
+        label = self.monitor.last_label
+        tally = self.monitor.tally
+        if rec is not None and (tally is None or tally.frames == 0):
+            self.view.render_markdown(
+                self.view.label_info,
+                f"labels of {rec.acquisition_id}, as `build` will give them: they follow once "
+                "its sync has calibrated the camera latency (~40 s of frames)",
+            )
+        elif label is not None:
+            if label.collision is None:
+                text = f"label of frame {label.frame_seq}: dropped by the build ({label.dropped})"
+            else:
+                text = (
+                    f"label of frame {label.frame_seq}: collision {label.collision} "
+                    f"(ToF {label.range_mm:.0f} mm) · yaw_rate {label.yaw_rate:+.3f}"
+                )
+            recent = " · ".join(
+                f"{x.frame_seq}:{'-' if x.collision is None else x.collision}/"
+                f"{'-' if x.yaw_rate is None else format(x.yaw_rate, '+.3f')}"
+                for x in list(self.monitor.recent_labels)
+            )
+            self.view.render_markdown(
+                self.view.label_info, f"{text}  \nrecent (seq:collision/yaw): {recent}"
+            )
+        self.view.render_markdown(
+            self.view.log, "  \n".join(list(self.monitor.log_lines)) or "no link events"
+        )
+
+
+def _time_scale(records: Mapping[str, Mapping[str, str]]) -> float:
+    try:
+        return float(records.get(topics.META_EMULATOR, {}).get("time_scale", "1"))
+    except ValueError:
+        return 1.0
+
+
+def _describe(c: Characteristics) -> str:
+    parts = [c.scenario.value, c.path.value, c.obstacles.value, c.light.value, f"{c.height_m} m"]
+    if c.place_id:
+        parts.append(c.place_id)
+    if c.pilot:
+        parts.append(f"pilot {c.pilot}")
+    if c.notes:
+        parts.append(c.notes)
+    return " · ".join(parts)
+
+
+def _describe_file(path: Path) -> str:
+    from dronet_collect.station.session import read_characteristics
+
+    c = read_characteristics(path)
+    return _describe(c) if c is not None else ""
+
+
+__all__ = ["LogEvent", "RecordingError", "Station", "StationConfig"]

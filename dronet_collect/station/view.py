@@ -1,0 +1,413 @@
+"""Adapter. The viser page of ``dronet-collect collect``: one shared GUI (every tab, and a
+reloaded tab, shows the same state), the live frame as received (JPEG bytes unchanged),
+scrolling uPlot plots, the 3-D path, the acquisition form, list and summary, fly controls.
+"""
+
+from __future__ import annotations
+
+import html
+import json
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, cast
+
+import numpy as np
+import viser
+import viser.uplot as uplot
+from numpy.typing import NDArray
+from viser._messages import RunJavascriptMessage
+
+from dronet_collect.station.session import Entry
+from labeling.browse.state import camera_pose
+from labeling.browse.view import show_jpeg
+from schemas.acquisition import (
+    FLIGHT_HEIGHTS_M,
+    Behaviour,
+    Characteristics,
+    Light,
+    Obstacles,
+    PathKind,
+    Scenario,
+)
+from schemas.wire import IMAGE_HEIGHT, IMAGE_WIDTH
+
+FLY_KEYS = "wasdqerf"  # held: forward/left/back/right, yaw left/right, up/down
+KEY_REFRESH_MS = 200  # the page re-sends held keys this often; silence = released
+PATH_COLOR = (30, 110, 230)
+COLLISION_COLOR = (220, 40, 40)
+FRUSTUM_FOV_V_DEG = 60.0
+
+_KEYS_JS = """
+if (window.__dronetKeys) return; window.__dronetKeys = true;
+const UUID = %(uuid)s, FLY = new Set(%(keys)s.split(""));
+const held = new Set(); let n = 0;
+function send() {
+  const m = window.__viserMutable;
+  if (!m) return;
+  n += 1;
+  m.sendMessage({type: "GuiUpdateMessage", uuid: UUID,
+                 updates: {value: Array.from(held).sort().join("") + "|" + n}});
+}
+function typing(e) {
+  const t = e.target;
+  return t && (t.tagName === "INPUT" || t.tagName === "TEXTAREA" || t.isContentEditable);
+}
+window.addEventListener("keydown", (e) => {
+  const k = e.key.toLowerCase();
+  if (!FLY.has(k) || typing(e) || e.ctrlKey || e.metaKey || e.altKey) return;
+  if (!held.has(k)) { held.add(k); send(); }
+}, true);
+window.addEventListener("keyup", (e) => {
+  if (held.delete(e.key.toLowerCase())) send();
+}, true);
+function releaseAll() { if (held.size) { held.clear(); send(); } }
+window.addEventListener("blur", releaseAll);
+document.addEventListener("visibilitychange", () => { if (document.hidden) releaseAll(); });
+setInterval(() => { if (held.size) send(); }, %(refresh)d);
+"""
+
+
+@dataclass(frozen=True, slots=True)
+class Summary:
+    acquisition_id: str
+    seconds: float
+    frames: int
+    matched_share: float
+    collision_share: float
+    zero_yaw_share: float
+    anomalies: int
+    link_losses: int
+    decided: str = ""  # "", "kept", "discarded"
+
+
+@dataclass
+class Callbacks:
+    record: Callable[[], None]
+    stop: Callable[[], None]
+    keep: Callable[[], None]
+    discard: Callable[[], None]
+    kill: Callable[[], None]
+    arm: Callable[[], None]
+    take_off: Callable[[], None]
+    land: Callable[[], None]
+    keys: Callable[[str], None]  # the held fly keys, e.g. "qw"; "" = none
+    form_changed: Callable[[], None]
+
+
+def _pct(x: float) -> str:
+    return "–" if x != x else f"{100.0 * x:.1f} %"
+
+
+def _num(x: float, fmt: str) -> str:
+    return "–" if x != x else format(x, fmt)
+
+
+class ConsoleView:
+    """The page; every ``render_*`` may be called from any thread."""
+
+    def __init__(
+        self,
+        server: viser.ViserServer,
+        callbacks: Callbacks,
+        threshold_mm: float,
+        window_s: float,
+    ) -> None:
+        self.server = server
+        self.window_s = window_s
+        self._cb = callbacks
+        self.threshold_mm = threshold_mm
+        server.gui.configure_theme(
+            show_share_button=False, show_logo=False, control_width="large"
+        )
+        self._build()
+
+    # ------------------------------------------------------------------ building
+    def _build(self) -> None:
+        gui = self.server.gui
+        cb = self._cb
+        self.status = gui.add_markdown("**connecting…**")
+        self.kill = gui.add_button("KILL (K) — motors off now", color="red")
+        self.kill_note = gui.add_markdown(
+            "Kill: **K** or the red button, any time. Closing or reloading this tab is **not** a "
+            "kill: the recording and the pilot's setpoints go on."
+        )
+        self.image = gui.add_image(
+            np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH, 3), np.uint8), label="camera", format="jpeg"
+        )
+        self.caption = gui.add_markdown("no frame yet")
+        self.label_info = gui.add_markdown("")
+        self.record = gui.add_button("● Record", color="red")
+        self.stop = gui.add_button("■ Stop", color="gray", disabled=True)
+        self.summary = gui.add_html("")
+        self.keep = gui.add_button("Keep", color="green", visible=False)
+        self.discard = gui.add_button("Discard (moves to discarded/)", color="orange",
+                                      visible=False)
+        with gui.add_folder("characteristics (next acquisition)"):
+            self.f_scenario = gui.add_dropdown("scenario", [s.value for s in Scenario])
+            self.f_path = gui.add_dropdown("path", [p.value for p in PathKind])
+            self.f_obstacles = gui.add_dropdown("obstacles", [o.value for o in Obstacles])
+            self.f_behaviour = gui.add_dropdown("behaviour", [b.value for b in Behaviour])
+            self.f_light = gui.add_dropdown("light", [v.value for v in Light])
+            self.f_height = gui.add_dropdown("height_m", [str(h) for h in FLIGHT_HEIGHTS_M])
+            self.f_place = gui.add_text("place_id", "")
+            self.f_date = gui.add_text("date", "", hint="YYYY-MM-DD; empty = today (UTC)")
+            self.f_pilot = gui.add_text("pilot", "")
+            self.f_notes = gui.add_text("notes", "")
+        with gui.add_folder("fly"):
+            self.fly_status = gui.add_markdown("")
+            self.arm = gui.add_button("arm")
+            self.take_off = gui.add_button("take off (T)")
+            self.land = gui.add_button("land (L)")
+            gui.add_markdown(
+                "Keyboard (hold): **W/S** forward/back, **A/D** left/right, **Q/E** yaw "
+                "left/right, **R/F** up/down. Releasing every key = zero rates."
+            )
+            self.keys = gui.add_text("held keys", "", visible=False)
+        with gui.add_folder("session"):
+            self.acquisitions = gui.add_html("")
+            self.log = gui.add_markdown("")
+        plots = gui.add_panel()
+        with plots.add_tab("live plots"):
+            tof_hi = max(4200.0, self.threshold_mm * 1.1)
+            self.p_tof = self._plot(
+                "ToF [mm]", (0.0, tof_hi), ("range.front", "#ff7f0e"), ("threshold", "#999999")
+            )
+            self.p_yaw = self._plot(
+                "yaw-rate command [deg/s]", (-100.0, 100.0), ("ctrltarget.yaw", "#1f77b4")
+            )
+            self.p_vbat = self._plot("battery [V]", (3.0, 4.3), ("pm.vbat", "#2ca02c"))
+            self.p_link = self._plot(
+                "link [% of expected]",
+                (0.0, 130.0),
+                ("log packets", "#9467bd"),
+                ("camera frames", "#8c564b"),
+            )
+            self.sync = gui.add_markdown("")
+            self.p_labels = self.server.gui.add_uplot(
+                data=tuple(np.zeros(2, dtype=np.float32) for _ in range(3)),
+                series=(
+                    uplot.Series(label="frame"),
+                    uplot.Series(label="collision", stroke="#d62728", width=1.5),
+                    uplot.Series(label="yaw_rate", stroke="#1f77b4", width=1.5),
+                ),
+                scales={
+                    "x": uplot.Scale(time=False),
+                    "y": uplot.Scale(auto=False, range=(-1.1, 1.1)),
+                },
+                title="labels of the acquisition, as build gives them (by frame)",
+                aspect=3.0,
+            )
+        plots.dock_left()
+
+        self.record.on_click(lambda _e: cb.record())
+        self.stop.on_click(lambda _e: cb.stop())
+        self.keep.on_click(lambda _e: cb.keep())
+        self.discard.on_click(lambda _e: cb.discard())
+        self.kill.on_click(lambda _e: cb.kill())
+        self.arm.on_click(lambda _e: cb.arm())
+        self.take_off.on_click(lambda _e: cb.take_off())
+        self.land.on_click(lambda _e: cb.land())
+        for key, label, action in (
+            ("K", "kill", cb.kill),
+            ("T", "take off", cb.take_off),
+            ("L", "land", cb.land),
+        ):
+            gui.add_command(label, hotkey=cast(Any, key)).on_trigger(
+                lambda _e, a=action: a()
+            )
+        self.keys.on_update(lambda _e: cb.keys(str(self.keys.value).split("|", 1)[0]))
+        for handle in self._form_handles():
+            handle.on_update(lambda _e: cb.form_changed())
+        self._install_keys_script()
+
+        scene = self.server.scene
+        scene.configure_environment_map(hdri=None)
+        scene.configure_default_lights(cast_shadow=False)
+        scene.add_grid("/grid", width=20.0, height=20.0, cell_size=1.0)
+        self.path = scene.add_line_segments(
+            "/path", np.zeros((1, 2, 3), np.float32), colors=PATH_COLOR, thickness=3.0,
+            thickness_units="screen",
+        )
+        self.frustum = scene.add_camera_frustum(
+            "/camera", fov=float(np.deg2rad(FRUSTUM_FOV_V_DEG)), aspect=IMAGE_WIDTH / IMAGE_HEIGHT,
+            scale=0.3, thickness=2.0, thickness_units="screen", color=(20, 20, 20),
+            image=np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH, 3), np.uint8), format="jpeg",
+            cast_shadow=False, receive_shadow=False,
+        )
+
+    def _install_keys_script(self) -> None:
+        source = _KEYS_JS % {
+            "uuid": json.dumps(self.keys._impl.uuid),
+            "keys": json.dumps(FLY_KEYS),
+            "refresh": KEY_REFRESH_MS,
+        }
+        self.server.gui._websock_interface.queue_message(RunJavascriptMessage(source=source))
+
+    def _plot(
+        self, title: str, y: tuple[float, float], *lines: tuple[str, str]
+    ) -> viser.GuiUplotHandle:
+        series = [uplot.Series(label="t [s]")]
+        series += [uplot.Series(label=name, stroke=color, width=1.5) for name, color in lines]
+        empty = np.zeros(2, dtype=np.float32)
+        return self.server.gui.add_uplot(
+            data=tuple(empty for _ in series),
+            series=tuple(series),
+            scales=_scales(*y, -self.window_s),
+            title=title,
+            aspect=3.0,
+        )
+
+    def _form_handles(self) -> Sequence[Any]:
+        return (
+            self.f_scenario, self.f_path, self.f_obstacles, self.f_behaviour, self.f_light,
+            self.f_height, self.f_place, self.f_date, self.f_pilot, self.f_notes,
+        )
+
+    # ------------------------------------------------------------------ form
+    def form_values(self) -> dict[str, str]:
+        return {
+            "scenario": str(self.f_scenario.value),
+            "path": str(self.f_path.value),
+            "obstacles": str(self.f_obstacles.value),
+            "behaviour": str(self.f_behaviour.value),
+            "light": str(self.f_light.value),
+            "height_m": str(self.f_height.value),
+            "place_id": str(self.f_place.value),
+            "date": str(self.f_date.value),
+            "pilot": str(self.f_pilot.value),
+            "notes": str(self.f_notes.value),
+        }
+
+    def set_form(self, c: Characteristics) -> None:
+        self.f_scenario.value = c.scenario.value
+        self.f_path.value = c.path.value
+        self.f_obstacles.value = c.obstacles.value
+        self.f_behaviour.value = c.behaviour.value
+        self.f_light.value = c.light.value
+        height = str(c.height_m)
+        if height not in self.f_height.options:
+            self.f_height.options = (*self.f_height.options, height)
+        self.f_height.value = height
+        self.f_place.value = c.place_id
+        self.f_pilot.value = c.pilot
+        self.f_notes.value = c.notes
+
+    def set_form_enabled(self, enabled: bool) -> None:
+        for handle in self._form_handles():
+            handle.disabled = not enabled
+
+    # ------------------------------------------------------------------ rendering
+    def render_frame(self, seq: int, jpeg: bytes, caption: str) -> None:
+        with self.server.atomic():
+            show_jpeg(self.image, jpeg)
+            self.caption.content = caption
+
+    def render_frustum(self, pose: tuple[float, float, float, float] | None, jpeg: bytes) -> None:
+        if pose is None:
+            return
+        wxyz, position = camera_pose(*pose)
+        with self.server.atomic():
+            self.frustum.wxyz = wxyz
+            self.frustum.position = position
+            if jpeg:
+                show_jpeg(self.frustum, jpeg, frustum=True)
+
+    def render_path(self, xyz: NDArray[np.float32], collision: NDArray[np.int8]) -> None:
+        if xyz.shape[0] < 2:
+            return
+        pairs = np.stack([xyz[:-1], xyz[1:]], axis=1)
+        colors = np.where((collision[:-1] == 1)[:, None], COLLISION_COLOR, PATH_COLOR)
+        with self.server.atomic():
+            self.path.points = pairs.astype(np.float32)
+            self.path.colors = np.repeat(colors.astype(np.uint8)[:, None, :], 2, axis=1)
+        # New tabs look at the whole path from a distance that grows with its size.
+        lo, hi = xyz.min(axis=0), xyz.max(axis=0)
+        center, extent = (lo + hi) / 2.0, float(np.max(hi - lo))
+        distance = max(3.0, 0.9 * extent)
+        camera = self.server.initial_camera
+        camera.look_at = (float(center[0]), float(center[1]), float(center[2]))
+        camera.position = (
+            float(center[0]) - 0.6 * distance,
+            float(center[1]) - 0.6 * distance,
+            float(center[2]) + 0.8 * distance,
+        )
+
+    def render_plots(self, w: dict[str, NDArray[np.float32]]) -> None:
+        thr = np.full(w["tof_x"].shape[0], self.threshold_mm, dtype=np.float32)
+        with self.server.atomic():
+            _update(self.p_tof, (w["tof_x"], w["tof_0"], thr))
+            _update(self.p_yaw, (w["yaw_x"], w["yaw_0"]))
+            _update(self.p_vbat, (w["vbat_x"], w["vbat_0"]))
+            _update(self.p_link, (w["link_x"], w["link_0"], w["link_1"]))
+
+    def render_labels(
+        self, seq: NDArray[np.float32], collision: NDArray[np.float32], yaw: NDArray[np.float32]
+    ) -> None:
+        """The acquisition's labels by frame seq (NaN: a frame the build drops)."""
+        _update(self.p_labels, (seq, collision, yaw))
+
+    def render_markdown(self, handle: Any, content: str) -> None:
+        if handle.content != content:
+            handle.content = content
+
+    def render_sync(self, s: dict[str, float]) -> None:
+        self.render_markdown(
+            self.sync,
+            f"**link** log {_num(s['log_pct'], '.0f')} % of expected (loss "
+            f"{_num(s['loss_pct'], '.1f')} %) · camera {_num(s['fps'], '.1f')} fps · last frame "
+            f"{_num(s['frame_age_s'], '.2f')} s ago  \n"
+            f"**sync** tick rate {_num(s['tick_hz'], '.2f')} Hz · epoch "
+            f"{_num(s['epoch'], '.0f')} · drift {_num(s['drift_ppm'], '.0f')} ppm · unmatched "
+            f"{_num(s['unmatched_pct'], '.1f')} %",
+        )
+
+    def render_summary(self, summary: Summary | None, pending: bool) -> None:
+        with self.server.atomic():
+            self.keep.visible = self.discard.visible = pending
+            if summary is None:
+                self.summary.content = ""
+                return
+            decided = f" — <b>{summary.decided}</b>" if summary.decided else ""
+            self.summary.content = (
+                f"<div id='summary-card' style='border:1px solid #aaa;border-radius:6px;"
+                f"padding:6px;margin:4px 8px'><b>{html.escape(summary.acquisition_id)}</b>"
+                f"{decided}<br>duration {summary.seconds:.1f} s · frames {summary.frames}<br>"
+                f"matched {_pct(summary.matched_share)} · collision "
+                f"{_pct(summary.collision_share)} · zero yaw {_pct(summary.zero_yaw_share)}<br>"
+                f"anomalies {summary.anomalies} · link losses {summary.link_losses}</div>"
+            )
+
+    def render_acquisitions(self, entries: Sequence[Entry], notes: dict[str, str]) -> None:
+        rows = "".join(
+            f"<tr><td>{html.escape(e.acquisition_id)}</td><td>{e.status.value}</td>"
+            f"<td>{html.escape(notes.get(e.acquisition_id, ''))}</td></tr>"
+            for e in entries
+        )
+        content = (
+            "<table id='acquisitions' style='width:100%;font-size:0.85em'><tr><th>id</th>"
+            f"<th>status</th><th>characteristics</th></tr>{rows}</table>"
+            if entries
+            else "<i>no acquisition yet in this session</i>"
+        )
+        if self.acquisitions.content != content:
+            self.acquisitions.content = content
+
+    def set_recording(self, recording: bool) -> None:
+        with self.server.atomic():
+            self.record.disabled = recording
+            self.stop.disabled = not recording
+            self.stop.color = "red" if recording else "gray"
+            self.set_form_enabled(not recording)
+
+
+def _scales(lo: float, hi: float, x_lo: float = -20.0) -> dict[str, uplot.Scale]:
+    return {
+        "x": uplot.Scale(time=False, auto=False, range=(x_lo, 0.0)),
+        "y": uplot.Scale(auto=False, range=(lo, hi)),
+    }
+
+
+def _update(handle: viser.GuiUplotHandle, data: tuple[NDArray[np.float32], ...]) -> None:
+    """New data on fixed scales (a scale change rebuilds the chart; NaN blanks auto ranges)."""
+    if data[0].shape[0] >= 2:
+        handle.data = cast(tuple[NDArray[np.float64], ...], data)
