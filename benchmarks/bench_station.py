@@ -34,7 +34,7 @@ from _flights import REPLAY_EMULATE, cpu_seconds, write_result
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from mcap.reader import make_reader
 
-from collector import emulated
+from dronet_collect import flights as emulated
 from schemas import topics
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -152,7 +152,9 @@ def _kept(mcap: Path, truth: Path) -> dict[str, Any]:
                 image = CompressedImage()
                 image.ParseFromString(message.data)
                 crcs[zlib.crc32(image.data)] += 1
-            elif channel.topic.startswith(topics.STM32_PREFIX) and channel.topic != topics.STM32_POSE:
+            elif (
+                channel.topic.startswith(topics.STM32_PREFIX) and channel.topic != topics.STM32_POSE
+            ):
                 ticks[int(json.loads(message.data)["tick_raw"])] += 1
 
     def window(sent: list[int], kept: Counter[int]) -> tuple[int, int]:

@@ -83,8 +83,9 @@ class Acquisition:
         self._counters0 = link.camera_counters()
         self._radio0 = (link.radio.connects, link.radio.losses, link.radio.bad_packets)
         self._camera0 = (link.camera.connects, link.camera.losses)
-        self.session = RecordingSession(sink=self.sink, config=config, matcher=matcher,
-                                        camera_counters=link.camera_counters)
+        self.session = RecordingSession(
+            sink=self.sink, config=config, matcher=matcher, camera_counters=link.camera_counters
+        )
         self.session.last_counters = self._counters0
         self.session.camera_epoch = self._counters0.epochs
         try:

@@ -23,10 +23,10 @@ import viser
 from collector.acquisition import Acquisition
 from collector.camera.frame import DecodedFrame
 from collector.errors import RecordingError
-from collector.live import LinkConfig, LinkEvent, LiveLink, LogEvent
+from collector.live import LinkConfig, LinkEvent, LiveLink
 from collector.matching import FrameEvent, MatchMessage, StateSample
 from collector.radio import RadioSample
-from collector.session import RecordConfig
+from collector.session import LogEvent, RecordConfig
 from collector.sync.online import RecorderMatcher, recorder_matcher
 from collector.sync.ticks import TickUnwrapper
 from dronet_collect.station.monitor import Monitor
@@ -273,13 +273,17 @@ class Station:
                     self._live = self._new_live_matcher()
             n = result.frames
             labelled = tally.labelled if tally else 0
-            matched = sum(1 for x in (tally.labels.values() if tally else ()) if x.dropped != "unmatched")
+            matched = sum(
+                1 for x in (tally.labels.values() if tally else ()) if x.dropped != "unmatched"
+            )
             self.summary = Summary(
                 acquisition_id=rec.acquisition_id,
                 seconds=result.seconds,
                 frames=n,
                 matched_share=matched / n if n else float("nan"),
-                collision_share=(tally.collision / labelled) if tally and labelled else float("nan"),
+                collision_share=(tally.collision / labelled)
+                if tally and labelled
+                else float("nan"),
                 zero_yaw_share=(tally.zero_yaw / labelled) if tally and labelled else float("nan"),
                 anomalies=result.camera.anomalies,
                 link_losses=result.radio_losses + result.camera_losses,
@@ -342,10 +346,9 @@ class Station:
                 action()
             except DronetError as err:
                 self._notify(str(err))
-            except Exception as err:
+            except Exception as err:  # noqa: BLE001 - a bug in a control: shown, traced
                 self._notify(f"internal error: {err!r}")
                 traceback.print_exc()
-
 
         return callback
 
@@ -381,9 +384,9 @@ class Station:
         entries = self.folder.entries()
         if self.recording is not None:
             entries = [
-                e if e.acquisition_id != self.recording.acquisition_id else replace(
-                    e, status=Status.RECORDING
-                )
+                e
+                if e.acquisition_id != self.recording.acquisition_id
+                else replace(e, status=Status.RECORDING)
                 for e in entries
             ]
         if self.pending is not None:

@@ -18,11 +18,11 @@ from mcap_protobuf.schema import build_file_descriptor_set
 
 from collector import messages
 from collector.camera.frame import DecodedFrame, FrameStatus
-from collector.live import LinkEvent, LiveLink, LogEvent
+from collector.live import LinkEvent, LiveLink
 from collector.matching import StateSample
 from collector.messages import LogLevel
 from collector.radio import RadioSample
-from collector.session import POSE_VARIABLES
+from collector.session import POSE_VARIABLES, LogEvent
 from collector.sync.ticks import TickUnwrapper
 from schemas import topics
 from schemas.json_schemas import CAMERA_FRAME_FILE, load_schema, log_block_json_schema
@@ -51,13 +51,16 @@ class FoxgloveBridge:
         self._context = foxglove.Context()
         ctx = self._context
         self._image = foxglove.Channel(
-            topics.CAMERA_IMAGE, schema=_protobuf(CompressedImage), message_encoding="protobuf",
+            topics.CAMERA_IMAGE,
+            schema=_protobuf(CompressedImage),
+            message_encoding="protobuf",
             context=ctx,
         )
         self._frame = foxglove.Channel(
             topics.CAMERA_FRAME,
             schema=foxglove.Schema(
-                name=topics.SCHEMA_CAMERA_FRAME, encoding="jsonschema",
+                name=topics.SCHEMA_CAMERA_FRAME,
+                encoding="jsonschema",
                 data=load_schema(CAMERA_FRAME_FILE),
             ),
             message_encoding="json",
@@ -67,7 +70,8 @@ class FoxgloveBridge:
             spec.name: foxglove.Channel(
                 topics.log_block_topic(spec.name),
                 schema=foxglove.Schema(
-                    name=topics.log_block_schema(spec.name), encoding="jsonschema",
+                    name=topics.log_block_schema(spec.name),
+                    encoding="jsonschema",
                     data=log_block_json_schema(spec),
                 ),
                 message_encoding="json",
@@ -76,7 +80,9 @@ class FoxgloveBridge:
             for spec in link.config.blocks
         }
         self._pose = foxglove.Channel(
-            topics.STM32_POSE, schema=_protobuf(FrameTransform), message_encoding="protobuf",
+            topics.STM32_POSE,
+            schema=_protobuf(FrameTransform),
+            message_encoding="protobuf",
             context=ctx,
         )
         self._log = foxglove.Channel(

@@ -13,17 +13,15 @@ import threading
 from collections import OrderedDict, deque
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
-import pandas as pd
 from numpy.typing import NDArray
 
 from collector import messages
 from collector.camera.frame import DecodedFrame, FrameStatus
-from collector.live import LogEvent
 from collector.matching import MatchMessage
 from collector.radio import RadioSample
+from collector.session import LogEvent
 from collector.sync.ticks import TickUnwrapper
 from labeling.build.config import BuildConfig
 from labeling.build.labels import collision_labels, label_frames, yaw_rate_labels
@@ -254,24 +252,34 @@ class Monitor:
     def _label(
         self, camera: dict[int, dict[str, object]], matches: dict[int, dict[str, object]]
     ) -> list[FrameLabel]:
-        table = frame_table(camera, matches)  # type: ignore[arg-type]
+        table = frame_table(camera, matches)
         if table.empty:
             return []
         kept, _ = label_frames(table, self.config.collision, self.config.yaw)
-        by_seq = {int(r.frame_seq): r for r in kept.itertuples(index=False)}
+        labelled = dict(
+            zip(
+                kept["frame_seq"].to_numpy(dtype=np.int64).tolist(),
+                zip(
+                    kept["collision"].to_numpy(dtype=np.int64).tolist(),
+                    kept["yaw_rate"].to_numpy(dtype=np.float64).tolist(),
+                    strict=True,
+                ),
+                strict=True,
+            )
+        )
+        seqs = table["frame_seq"].to_numpy(dtype=np.int64).tolist()
+        host = table["host_receive_ns"].to_numpy(dtype=np.int64).tolist()
+        range_mm = table["range_mm"].to_numpy(dtype=np.float64, na_value=np.nan).tolist()
+        matched = table["matched"].to_numpy(dtype=bool).tolist()
+        status = table["frame_status"].to_numpy(dtype=str).tolist()
         out = []
-        for row in table.itertuples(index=False):
-            seq = int(row.frame_seq)
-            mm = float("nan") if pd.isna(row.range_mm) else float(row.range_mm)
-            labelled = by_seq.get(seq)
-            if labelled is not None:
-                out.append(
-                    FrameLabel(seq, int(row.host_receive_ns), mm, int(labelled.collision),
-                               float(labelled.yaw_rate))
-                )
+        for seq, t, mm, ok, st in zip(seqs, host, range_mm, matched, status, strict=True):
+            found = labelled.get(seq)
+            if found is not None:
+                out.append(FrameLabel(seq, t, mm, found[0], found[1]))
             else:
-                why = "unmatched" if not bool(row.matched) else f"status {row.frame_status}"
-                out.append(FrameLabel(seq, int(row.host_receive_ns), mm, None, None, why))
+                why = "unmatched" if not ok else f"status {st}"
+                out.append(FrameLabel(seq, t, mm, None, None, why))
         return out
 
     # ------------------------------------------------------------------ acquisitions
@@ -364,4 +372,3 @@ class Monitor:
         collision, _ = collision_labels(tof[1][:1], tof[1][1:2], self.config.collision)
         yaw = yaw_rate_labels(np.array([dps]), self.config.yaw)
         return mm, int(collision[0]), float(yaw[0]), dps
-

@@ -4,7 +4,6 @@
 
 from __future__ import annotations
 
-import os
 import re
 from dataclasses import dataclass
 from enum import StrEnum
@@ -52,7 +51,9 @@ class SessionFolder:
         try:
             self.root.mkdir(parents=True, exist_ok=True)
         except OSError as err:
-            raise ConfigError(f"cannot create the session folder {str(self.root)!r}: {err}") from err
+            raise ConfigError(
+                f"cannot create the session folder {str(self.root)!r}: {err}"
+            ) from err
         if not self.root.is_dir():
             raise ConfigError(f"{str(self.root)!r} is not a folder")
 
@@ -89,10 +90,10 @@ class SessionFolder:
         target = self.discarded / source.name
         if target.exists():
             raise ConfigError(f"{str(target)!r} exists already; move it away first")
-        os.replace(source, target)
+        source.replace(target)
         sidecar = self.root / f"{acq}.overrides.json"
         if sidecar.exists():
-            os.replace(sidecar, self.discarded / sidecar.name)
+            sidecar.replace(self.discarded / sidecar.name)
         return target
 
     def restore(self, acq: str) -> Path:
@@ -101,7 +102,7 @@ class SessionFolder:
         target = self.path_of(acq)
         if target.exists():
             raise ConfigError(f"{str(target)!r} exists already")
-        os.replace(source, target)
+        source.replace(target)
         return target
 
     def last_characteristics(self) -> Characteristics | None:

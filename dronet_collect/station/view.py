@@ -116,9 +116,7 @@ class ConsoleView:
         self.window_s = window_s
         self._cb = callbacks
         self.threshold_mm = threshold_mm
-        server.gui.configure_theme(
-            show_share_button=False, show_logo=False, control_width="large"
-        )
+        server.gui.configure_theme(show_share_button=False, show_logo=False, control_width="large")
         self._build()
 
     # ------------------------------------------------------------------ building
@@ -140,8 +138,9 @@ class ConsoleView:
         self.stop = gui.add_button("■ Stop", color="gray", disabled=True)
         self.summary = gui.add_html("")
         self.keep = gui.add_button("Keep", color="green", visible=False)
-        self.discard = gui.add_button("Discard (moves to discarded/)", color="orange",
-                                      visible=False)
+        self.discard = gui.add_button(
+            "Discard (moves to discarded/)", color="orange", visible=False
+        )
         with gui.add_folder("characteristics (next acquisition)"):
             self.f_scenario = gui.add_dropdown("scenario", [s.value for s in Scenario])
             self.f_path = gui.add_dropdown("path", [p.value for p in PathKind])
@@ -212,9 +211,7 @@ class ConsoleView:
             ("T", "take off", cb.take_off),
             ("L", "land", cb.land),
         ):
-            gui.add_command(label, hotkey=cast(Any, key)).on_trigger(
-                lambda _e, a=action: a()
-            )
+            gui.add_command(label, hotkey=cast(Any, key)).on_trigger(_ignore_event(action))
         self.keys.on_update(lambda _e: cb.keys(str(self.keys.value).split("|", 1)[0]))
         for handle in self._form_handles():
             handle.on_update(lambda _e: cb.form_changed())
@@ -225,14 +222,24 @@ class ConsoleView:
         scene.configure_default_lights(cast_shadow=False)
         scene.add_grid("/grid", width=20.0, height=20.0, cell_size=1.0)
         self.path = scene.add_line_segments(
-            "/path", np.zeros((1, 2, 3), np.float32), colors=PATH_COLOR, thickness=3.0,
+            "/path",
+            np.zeros((1, 2, 3), np.float32),
+            colors=PATH_COLOR,
+            thickness=3.0,
             thickness_units="screen",
         )
         self.frustum = scene.add_camera_frustum(
-            "/camera", fov=float(np.deg2rad(FRUSTUM_FOV_V_DEG)), aspect=IMAGE_WIDTH / IMAGE_HEIGHT,
-            scale=0.3, thickness=2.0, thickness_units="screen", color=(20, 20, 20),
-            image=np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH, 3), np.uint8), format="jpeg",
-            cast_shadow=False, receive_shadow=False,
+            "/camera",
+            fov=float(np.deg2rad(FRUSTUM_FOV_V_DEG)),
+            aspect=IMAGE_WIDTH / IMAGE_HEIGHT,
+            scale=0.3,
+            thickness=2.0,
+            thickness_units="screen",
+            color=(20, 20, 20),
+            image=np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH, 3), np.uint8),
+            format="jpeg",
+            cast_shadow=False,
+            receive_shadow=False,
         )
 
     def _install_keys_script(self) -> None:
@@ -259,8 +266,16 @@ class ConsoleView:
 
     def _form_handles(self) -> Sequence[Any]:
         return (
-            self.f_scenario, self.f_path, self.f_obstacles, self.f_behaviour, self.f_light,
-            self.f_height, self.f_place, self.f_date, self.f_pilot, self.f_notes,
+            self.f_scenario,
+            self.f_path,
+            self.f_obstacles,
+            self.f_behaviour,
+            self.f_light,
+            self.f_height,
+            self.f_place,
+            self.f_date,
+            self.f_pilot,
+            self.f_notes,
         )
 
     # ------------------------------------------------------------------ form
@@ -279,18 +294,21 @@ class ConsoleView:
         }
 
     def set_form(self, c: Characteristics) -> None:
-        self.f_scenario.value = c.scenario.value
-        self.f_path.value = c.path.value
-        self.f_obstacles.value = c.obstacles.value
-        self.f_behaviour.value = c.behaviour.value
-        self.f_light.value = c.light.value
         height = str(c.height_m)
         if height not in self.f_height.options:
             self.f_height.options = (*self.f_height.options, height)
-        self.f_height.value = height
-        self.f_place.value = c.place_id
-        self.f_pilot.value = c.pilot
-        self.f_notes.value = c.notes
+        for handle, value in (
+            (self.f_scenario, c.scenario.value),
+            (self.f_path, c.path.value),
+            (self.f_obstacles, c.obstacles.value),
+            (self.f_behaviour, c.behaviour.value),
+            (self.f_light, c.light.value),
+            (self.f_height, height),
+            (self.f_place, c.place_id),
+            (self.f_pilot, c.pilot),
+            (self.f_notes, c.notes),
+        ):
+            _set_value(handle, value)
 
     def set_form_enabled(self, enabled: bool) -> None:
         for handle in self._form_handles():
@@ -398,6 +416,15 @@ class ConsoleView:
             self.stop.disabled = not recording
             self.stop.color = "red" if recording else "gray"
             self.set_form_enabled(not recording)
+
+
+def _set_value(handle: Any, value: object) -> None:
+    """Assign a GUI input's value (viser's stub types ``value`` as read-only)."""
+    handle.value = value
+
+
+def _ignore_event(action: Callable[[], None]) -> Callable[[Any], None]:
+    return lambda _event: action()
 
 
 def _scales(lo: float, hi: float, x_lo: float = -20.0) -> dict[str, uplot.Scale]:

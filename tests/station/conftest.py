@@ -17,8 +17,8 @@ from urllib.parse import urlparse
 
 import pytest
 
-from collector import emulated
-from collector.emulated import EmulatorProcess
+from dronet_collect import flights as emulated
+from dronet_collect.flights import EmulatorProcess
 
 CHROMIUM = Path("/usr/bin/chromium")
 ROOT = Path(__file__).resolve().parents[2]
@@ -152,7 +152,7 @@ class Page:
         for _ in range(20):
             try:
                 return self._frame_jpeg()
-            except Exception as err:  # noqa: BLE001 - the blob URL was revoked meanwhile
+            except Exception as err:
                 if "fetch" not in str(err):
                     raise
         return b""

@@ -72,7 +72,9 @@ def test_record_keep_discard_and_labels_equal_the_build(
         before = _series(page, "range.front")
         wait_for(lambda: _series(page, "range.front") != before, 60, "the ToF plot to advance")
         tof = _series(page, "range.front")
-        (thr,) = {v for p in page.uplots() if p["labels"][0] == "range.front" for v in p["series"][2]}
+        (thr,) = {
+            v for p in page.uplots() if p["labels"][0] == "range.front" for v in p["series"][2]
+        }
         assert thr == 1800.0 and all(0 <= v <= 4000 for v in tof)
 
         # Acquisition 1: indoor, turns, pilot "ada".
@@ -123,18 +125,25 @@ def test_record_keep_discard_and_labels_equal_the_build(
     kept = _metadata(session / "acq-001.mcap")["acquisition"]
     dropped = _metadata(session / "discarded" / "acq-002.mcap")["acquisition"]
     assert (kept["path"], kept["pilot"], kept["notes"], kept["light"]) == (
-        "turns", "ada", "first", "normal"
+        "turns",
+        "ada",
+        "first",
+        "normal",
     )
     assert (dropped["path"], dropped["pilot"], dropped["notes"], dropped["light"]) == (
-        "turns", "ada", "second", "dark"
+        "turns",
+        "ada",
+        "second",
+        "dark",
     )
     seqs = _frame_seqs(session / "acq-001.mcap")
     assert len(seqs) >= 50 and seqs == sorted(seqs)
 
     # build labels == what the page showed, for the same frames.
     dataset = tmp_path / "dataset"
-    built = run_cli(["build", str(session), "--out", str(dataset), "--config", str(config),
-                     "--no-progress"])
+    built = run_cli(
+        ["build", str(session), "--out", str(dataset), "--config", str(config), "--no-progress"]
+    )
     assert built.returncode == 0, built.stderr
     table = pq.read_table(dataset / "data").to_pandas()
     rows = {int(r.frame_seq): (int(r.collision), float(r.yaw_rate)) for r in table.itertuples()}

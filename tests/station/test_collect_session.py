@@ -3,11 +3,12 @@ session goes on numbering, and `--foxglove` serves the live topics over foxglove
 
 from __future__ import annotations
 
+import itertools
 import json
 import struct
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import pytest
 from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
@@ -84,7 +85,7 @@ def test_reload_and_closed_tabs_keep_the_state_and_the_recording(
     assert not (session / "acq-001.mcap.part").exists()
     during = [t for t in times if closed_ns <= t <= reopened_ns]
     assert len(during) >= 30, len(during)  # ~60 frames at 10 frame/s while no tab was open
-    gaps = [b - a for a, b in zip(times, times[1:], strict=False)]
+    gaps = [b - a for a, b in itertools.pairwise(times)]
     assert max(gaps) < 1_000_000_000
     assert any("browser tab disconnected (not a kill)" in line for line in logs)
 
@@ -112,7 +113,8 @@ def test_foxglove_serves_the_live_topics(tmp_path: Path) -> None:
     station = Station(emulator, tmp_path / "session", "--foxglove", "--foxglove-port", "0")
     try:
         assert station.foxglove_url.startswith("ws://127.0.0.1:")
-        with connect(station.foxglove_url, subprotocols=["foxglove.sdk.v1"]) as ws:
+        protocol = cast(Any, "foxglove.sdk.v1")
+        with connect(station.foxglove_url, subprotocols=[protocol]) as ws:
             channels: dict[str, dict[str, Any]] = {}
             deadline = time.monotonic() + 30
             while not {topics.CAMERA_IMAGE, "/stm32/range"} <= set(channels):
@@ -126,8 +128,17 @@ def test_foxglove_serves_the_live_topics(tmp_path: Path) -> None:
             assert image["schemaName"] == "foxglove.CompressedImage"
             assert image["encoding"] == "protobuf"
             assert state["encoding"] == "json"
-            ws.send(json.dumps({"op": "subscribe", "subscriptions": [
-                {"id": 1, "channelId": image["id"]}, {"id": 2, "channelId": state["id"]}]}))
+            ws.send(
+                json.dumps(
+                    {
+                        "op": "subscribe",
+                        "subscriptions": [
+                            {"id": 1, "channelId": image["id"]},
+                            {"id": 2, "channelId": state["id"]},
+                        ],
+                    }
+                )
+            )
             got: dict[int, bytes] = {}
             while len(got) < 2:
                 assert time.monotonic() < deadline + 30
