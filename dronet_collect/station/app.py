@@ -21,23 +21,26 @@ from typing import Protocol
 import viser
 
 from collector.acquisition import Acquisition
-from collector.camera.frame import DecodedFrame
-from collector.errors import RecordingError
-from collector.live import LinkConfig, LinkEvent, LiveLink
-from collector.matching import FrameEvent, MatchMessage, StateSample
-from collector.radio import RadioSample
-from collector.session import LogEvent, RecordConfig
-from collector.sync.online import RecorderMatcher, recorder_matcher
-from collector.sync.ticks import TickUnwrapper
+from collector.live import LinkConfig, LiveLink
+from collector.matching import MatchMessage
+from collector.session import RecordConfig
+from collector.sync.online import recorder_matcher
+from dronet_collect.station.console import ConsoleFeed, LiveMatcher, caption, label_text
 from dronet_collect.station.monitor import Monitor
-from dronet_collect.station.session import SessionFolder, Status, acquisition_id
+from dronet_collect.station.session import (
+    SessionFolder,
+    Status,
+    acquisition_id,
+    describe,
+    describe_file,
+    time_scale_of,
+)
 from dronet_collect.station.view import Callbacks, ConsoleView, Summary
 from labeling.build.config import BuildConfig
 from schemas import topics
 from schemas.acquisition import Characteristics
 from schemas.errors import ConfigError, DronetError
 
-FEED_EVENTS = 8192  # console queue (drop-oldest): ~20 s of events at 1x
 WINDOW_S = 20.0  # plots show the last 20 s
 FRAME_PERIOD_S = 0.005  # the console thread's longest wait for a new frame
 PLOT_PERIOD_S = 0.2
@@ -62,54 +65,6 @@ class Pilot(Protocol):
     def status_line(self) -> str: ...
 
     def close(self) -> None: ...
-
-
-class ConsoleFeed:
-    """The console's link subscriber: appends, never blocks; the oldest events drop first."""
-
-    def __init__(self) -> None:
-        self.events: deque[LinkEvent] = deque(maxlen=FEED_EVENTS)
-        self.frame = threading.Event()
-        self.dropped = 0
-
-    def handle(self, event: LinkEvent) -> None:
-        if len(self.events) == FEED_EVENTS:
-            self.dropped += 1
-        self.events.append(event)
-        if isinstance(event, DecodedFrame):
-            self.frame.set()
-
-    def idle(self) -> None:
-        pass
-
-
-class LiveMatcher:
-    """The build's matching on the live link, for labels while nothing is recorded."""
-
-    def __init__(self, matcher: RecorderMatcher) -> None:
-        self._matcher = matcher
-        self._unwrap = TickUnwrapper()
-
-    def add(self, event: LinkEvent) -> Sequence[MatchMessage]:
-        if isinstance(event, RadioSample):
-            u = self._unwrap.unwrap(event.tick_raw)
-            sample = StateSample(
-                event.block, u.tick, event.tick_raw, u.epoch, event.host_receive_ns, event.values
-            )
-            return self._matcher.add_state(sample)
-        if isinstance(event, DecodedFrame):
-            return self._matcher.add_frame(
-                FrameEvent(
-                    event.seq,
-                    event.tick,
-                    event.epoch,
-                    event.host_receive_ns,
-                    event.status.value,
-                    event.jpeg if event.status.value != "undecodable" else b"",
-                    event.host_first_byte_ns,
-                )
-            )
-        return ()
 
 
 @dataclass
@@ -147,7 +102,7 @@ class Station:
                 config.radio_uri, config.camera_uri, connect_timeout_s=config.connect_timeout_s
             )
         )
-        time_scale = _time_scale(config.records)
+        time_scale = time_scale_of(config.records)
         self.monitor = Monitor(config.build, blocks=self.link.config.blocks, time_scale=time_scale)
         self.feed = ConsoleFeed()
         self._live: LiveMatcher | None = self._new_live_matcher()
@@ -182,7 +137,7 @@ class Station:
             self.view.set_form(remembered)
         for entry in self.folder.entries():
             if entry.status in (Status.KEPT, Status.DISCARDED):
-                self.characteristics[entry.acquisition_id] = _describe_file(entry.path)
+                self.characteristics[entry.acquisition_id] = describe_file(entry.path)
         self._render_session()
         self._console = threading.Thread(target=self._console_loop, name="console", daemon=True)
 
@@ -249,7 +204,7 @@ class Station:
                 self.monitor.start_tally()
             self.recording = _Recording(acquisition, acq, matches)
             self.summary = None
-            self.characteristics[acq] = _describe(characteristics)
+            self.characteristics[acq] = describe(characteristics)
             self.link.subscribe(acquisition)
             self.link.post("info", f"record: {acq} started")
             self._render_session()
@@ -412,7 +367,9 @@ class Station:
                 latest = self.monitor.latest
                 if latest is not None and latest.seq != shown_seq:
                     shown_seq = latest.seq
-                    self.view.render_frame(latest.seq, latest.jpeg, self._caption(latest.seq))
+                    self.view.render_frame(
+                        latest.seq, latest.jpeg, caption(self.monitor, latest.seq)
+                    )
                 now_s = time.monotonic()
                 if now_s >= next_plot:
                     next_plot = now_s + PLOT_PERIOD_S
@@ -458,17 +415,6 @@ class Station:
             if rec is not None:
                 self._drain_matches(rec)
 
-    def _caption(self, seq: int) -> str:
-        p = self.monitor.provisional()
-        now = ""
-        if p is not None:
-            mm, collision, yaw, dps = p
-            now = (
-                f" · now: ToF {mm:.0f} mm → **{'collision' if collision else 'free'}**, "
-                f"yaw {yaw:+.2f} ({dps:+.0f} deg/s)"
-            )
-        return f"frame {seq}{now or ' · no ToF yet'}"
-
     def _render_status(self) -> None:
         rec = self.recording
         link = "link **up**" if self.link.losses == 0 else f"link up ({self.link.losses} losses)"
@@ -478,58 +424,12 @@ class Station:
             state = "not recording"
         pilot = self.pilot.status_line() if self.pilot is not None else "pilot: none"
         self.view.render_markdown(self.view.status, f"{link} · {state} · {pilot}")
-        label = self.monitor.last_label
-        tally = self.monitor.tally
-        if rec is not None and (tally is None or tally.frames == 0):
-            self.view.render_markdown(
-                self.view.label_info,
-                f"labels of {rec.acquisition_id}, as `build` will give them: they follow once "
-                "its sync has calibrated the camera latency (~40 s of frames)",
-            )
-        elif label is not None:
-            if label.collision is None:
-                text = f"label of frame {label.frame_seq}: dropped by the build ({label.dropped})"
-            else:
-                text = (
-                    f"label of frame {label.frame_seq}: collision {label.collision} "
-                    f"(ToF {label.range_mm:.0f} mm) · yaw_rate {label.yaw_rate:+.3f}"
-                )
-            recent = " · ".join(
-                f"{x.frame_seq}:{'-' if x.collision is None else x.collision}/"
-                f"{'-' if x.yaw_rate is None else format(x.yaw_rate, '+.3f')}"
-                for x in list(self.monitor.recent_labels)
-            )
-            self.view.render_markdown(
-                self.view.label_info, f"{text}  \nrecent (seq:collision/yaw): {recent}"
-            )
+        text = label_text(self.monitor, rec.acquisition_id if rec is not None else None)
+        if text is not None:
+            self.view.render_markdown(self.view.label_info, text)
         self.view.render_markdown(
             self.view.log, "  \n".join(list(self.monitor.log_lines)) or "no link events"
         )
 
 
-def _time_scale(records: Mapping[str, Mapping[str, str]]) -> float:
-    try:
-        return float(records.get(topics.META_EMULATOR, {}).get("time_scale", "1"))
-    except ValueError:
-        return 1.0
-
-
-def _describe(c: Characteristics) -> str:
-    parts = [c.scenario.value, c.path.value, c.obstacles.value, c.light.value, f"{c.height_m} m"]
-    if c.place_id:
-        parts.append(c.place_id)
-    if c.pilot:
-        parts.append(f"pilot {c.pilot}")
-    if c.notes:
-        parts.append(c.notes)
-    return " · ".join(parts)
-
-
-def _describe_file(path: Path) -> str:
-    from dronet_collect.station.session import read_characteristics
-
-    c = read_characteristics(path)
-    return _describe(c) if c is not None else ""
-
-
-__all__ = ["LogEvent", "RecordingError", "Station", "StationConfig"]
+__all__ = ["Station", "StationConfig"]

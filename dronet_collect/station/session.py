@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -113,6 +114,26 @@ class SessionFolder:
                 if found is not None:
                     return found
         return None
+
+
+def describe(c: Characteristics) -> str:
+    """One line for the acquisition list: ``indoor · turns · none · normal · 0.5 m · ...``."""
+    parts = [c.scenario.value, c.path.value, c.obstacles.value, c.light.value, f"{c.height_m} m"]
+    parts += [x for x in (c.place_id, f"pilot {c.pilot}" if c.pilot else "", c.notes) if x]
+    return " · ".join(parts)
+
+
+def describe_file(path: Path) -> str:
+    c = read_characteristics(path)
+    return describe(c) if c is not None else ""
+
+
+def time_scale_of(records: Mapping[str, Mapping[str, str]]) -> float:
+    """The emulator's time scale a ``--meta emulator.time_scale=K`` record gives (else 1)."""
+    try:
+        return float(records.get(topics.META_EMULATOR, {}).get("time_scale", "1"))
+    except ValueError:
+        return 1.0
 
 
 def read_characteristics(path: Path) -> Characteristics | None:

@@ -215,7 +215,7 @@ def wait_for(predicate: Any, timeout_s: float, what: str, step_s: float = 0.2) -
 
 def run_cli(args: Sequence[str], timeout_s: float = 300) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [sys.executable, "-m", "collector", *args],
+        [sys.executable, "-m", "dronet_collect", *args],
         capture_output=True,
         text=True,
         timeout=timeout_s,
