@@ -307,6 +307,9 @@ class Station:
 
         return callback
 
+    def form_values(self) -> dict[str, str]:
+        return self.view.form_values()
+
     def _notify(self, text: str) -> None:
         self.monitor.log_lines.append(f"error: {text}")
         for client in self.server.get_clients().values():

@@ -78,7 +78,7 @@ def collect_command(
     from schemas.acquisition import Characteristics
 
     records = build_metadata(meta or [], None, source="--meta", today="")
-    form = records.pop(topics.META_ACQUISITION, {})
+    form = {k: v for k, v in records.pop(topics.META_ACQUISITION, {}).items() if v}
     build = load_config(config, None)
     if host != LOOPBACK:
         typer.echo(f"warning: serving on {host!r}, reachable from other machines", err=True)
@@ -102,8 +102,8 @@ def collect_command(
         )
     )
     try:
-        if form:
-            station.view.set_form(Characteristics.from_metadata(form))
+        if form:  # --meta KEY=VALUE over the remembered characteristics
+            station.view.set_form(Characteristics.from_metadata(station.form_values() | form))
         station.connect(cancel=stop)
         bridge = None
         if foxglove:

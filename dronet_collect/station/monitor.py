@@ -26,6 +26,7 @@ from collector.sync.ticks import TickUnwrapper
 from labeling.build.config import BuildConfig
 from labeling.build.labels import collision_labels, label_frames, yaw_rate_labels
 from labeling.recordings.load import frame_table
+from schemas.json_time import with_ns_times
 from schemas.wire import LOG_BLOCKS, NOMINAL_FPS, TICK_PERIOD_NS, LogBlockSpec
 
 RANGE_VAR, STATUS_VAR, YAW_CMD_VAR = "range.front", "mRange.rangeStatusFront", "ctrltarget.yaw"
@@ -203,7 +204,7 @@ class Monitor:
     def _frame(self, f: DecodedFrame) -> None:
         self.frames_seen += 1
         self.frame_times.append(f.host_receive_ns)
-        self._camera_docs[f.seq] = json.loads(messages.camera_frame(f))
+        self._camera_docs[f.seq] = dict(with_ns_times(json.loads(messages.camera_frame(f))))
         while len(self._camera_docs) > FRAMES_KEPT:
             self._camera_docs.popitem(last=False)
         ok = bool(f.jpeg) and f.status not in (FrameStatus.UNDECODABLE, FrameStatus.TRUNCATED)
@@ -237,7 +238,9 @@ class Monitor:
     def add_matches(self, found: Sequence[MatchMessage]) -> list[FrameLabel]:
         """Label matched frames with the build's code; returns the labels (in frame order)."""
         with self._lock:
-            matches = {int(str(m.body["frame_seq"])): dict(m.body) for m in found}
+            matches = {
+                int(str(m.body["frame_seq"])): dict(with_ns_times(dict(m.body))) for m in found
+            }
             camera = {s: self._camera_docs[s] for s in matches if s in self._camera_docs}
             labels = self._label(camera, matches)
             for label in labels:
