@@ -12,8 +12,8 @@ from collector.camera.frame import DecodedFrame
 from collector.live import LinkEvent
 from collector.matching import FrameEvent, MatchMessage, StateSample
 from collector.radio import RadioSample
+from collector.sync.clock import EpochRule, EpochTracker
 from collector.sync.online import RecorderMatcher
-from collector.sync.ticks import TickUnwrapper
 from dronet_collect.station.monitor import Monitor
 
 FEED_EVENTS = 8192  # console queue (drop-oldest): ~20 s of events at 1x
@@ -47,13 +47,13 @@ class LiveMatcher:
 
     def __init__(self, matcher: RecorderMatcher) -> None:
         self._matcher = matcher
-        self._unwrap = TickUnwrapper()
+        self._unwrap = EpochTracker(EpochRule())
 
     def add(self, event: LinkEvent) -> Sequence[MatchMessage]:
         if isinstance(event, RadioSample):
-            u = self._unwrap.unwrap(event.tick_raw)
+            tick, epoch, _ = self._unwrap.push(event.tick_raw, event.host_receive_ns)
             sample = StateSample(
-                event.block, u.tick, event.tick_raw, u.epoch, event.host_receive_ns, event.values
+                event.block, tick, event.tick_raw, epoch, event.host_receive_ns, event.values
             )
             return self._matcher.add_state(sample)
         if isinstance(event, DecodedFrame):

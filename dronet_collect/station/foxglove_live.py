@@ -23,7 +23,7 @@ from collector.matching import StateSample
 from collector.messages import LogLevel
 from collector.radio import RadioSample
 from collector.session import POSE_VARIABLES, LogEvent
-from collector.sync.ticks import TickUnwrapper
+from collector.sync.clock import EpochRule, EpochTracker
 from schemas import topics
 from schemas.json_schemas import CAMERA_FRAME_FILE, load_schema, log_block_json_schema
 
@@ -47,7 +47,7 @@ class FoxgloveBridge:
         self._events: deque[LinkEvent] = deque(maxlen=QUEUE_EVENTS)
         self._wake = threading.Event()
         self._stop = threading.Event()
-        self._unwrap = TickUnwrapper()
+        self._unwrap = EpochTracker(EpochRule())
         self._context = foxglove.Context()
         ctx = self._context
         self._image = foxglove.Channel(
@@ -129,9 +129,9 @@ class FoxgloveBridge:
             if event.jpeg and event.status not in (FrameStatus.UNDECODABLE, FrameStatus.TRUNCATED):
                 self._image.log(messages.compressed_image(event.jpeg, t), log_time=t)
         elif isinstance(event, RadioSample):
-            u = self._unwrap.unwrap(event.tick_raw)
+            tick, epoch, _ = self._unwrap.push(event.tick_raw, event.host_receive_ns)
             sample = StateSample(
-                event.block, u.tick, event.tick_raw, u.epoch, event.host_receive_ns, event.values
+                event.block, tick, event.tick_raw, epoch, event.host_receive_ns, event.values
             )
             t = event.host_receive_ns
             channel = self._blocks.get(event.block)

@@ -22,7 +22,7 @@ from collector.camera.frame import DecodedFrame, FrameStatus
 from collector.matching import MatchMessage
 from collector.radio import RadioSample
 from collector.session import LogEvent
-from collector.sync.ticks import TickUnwrapper
+from collector.sync.clock import EpochRule, EpochTracker
 from labeling.build.config import BuildConfig
 from labeling.build.labels import collision_labels, label_frames, yaw_rate_labels
 from labeling.recordings.load import frame_table
@@ -148,7 +148,7 @@ class Monitor:
         self.expected_log_hz = sum(1000.0 / b.period_ms for b in blocks) * time_scale
         self.expected_fps = NOMINAL_FPS * time_scale
         self._lock = threading.Lock()
-        self._unwrap = TickUnwrapper()
+        self._unwrap = EpochTracker(EpochRule())
         self.tof = Ring(SERIES_LEN, 2)  # mm, status
         self.yaw_cmd = Ring(SERIES_LEN, 1)  # deg/s
         self.vbat = Ring(SERIES_LEN, 1)  # V
@@ -185,10 +185,10 @@ class Monitor:
         self.samples_seen += 1
         self.log_times.append(t)
         v = s.values
-        tick = self._unwrap.unwrap(s.tick_raw)
+        tick, _, _ = self._unwrap.push(s.tick_raw, t)
         if RANGE_VAR in v:
             self.tof.append(t, float(v[RANGE_VAR]), float(v.get(STATUS_VAR, 0)))
-            self.range_ticks.append(t, float(tick.tick))
+            self.range_ticks.append(t, float(tick))
         if YAW_CMD_VAR in v:
             self.yaw_cmd.append(t, float(v[YAW_CMD_VAR]))
         if VBAT_VAR in v:
