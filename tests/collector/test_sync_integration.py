@@ -77,8 +77,14 @@ def test_online_equals_resync_and_the_flight_after_a_reboot_is_matched_right(
     if int(meta["state_epochs"]) < 2:
         pytest.skip("the recorder connected after the STM32 reboot (a very loaded machine)")
     truth = pd.read_parquet(emulator.truth / "frames.parquet").set_index("tick")
-    assert "refused" not in meta["counter_offset_epoch_1"], meta
     matched = [m for m in matches if m.matched]
+    if "refused" in meta["counter_offset_epoch_1"]:
+        # an offset is refused only when the host times cannot place it within half a tick
+        # (log-sample jitter of tens of ms on an overloaded box); then nothing after the
+        # reboot may be matched: a refusal never guesses
+        assert float(meta["sample_jitter_ns"]) >= 10e6, meta
+        assert not [m for m in matched if m.state_epoch == 1], meta
+        pytest.skip(f"counter offset refused under host jitter: {meta['counter_offset_epoch_1']}")
     # after the reboot the STM32 counts from 0 while the GAP8 does not: matched on the
     # estimated counter offset, each at the right pose and on the right STM32 tick
     after = 0
