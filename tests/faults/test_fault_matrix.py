@@ -482,10 +482,11 @@ def test_fault_matrix(tmp_path: Path) -> None:
         assert row["damaged"] == row["damaged_logged"] == row["damaged_inspect"], row
         assert row["matched_wrongly"] == 0 and row["wrong_time"] == 0, row
         assert row["labels_wrong"] == 0, row
-        # the flight after an STM32 reboot is matched; after a reboot that drops the link the
-        # reconnect's host times may leave the counter offset ambiguous, and then it is refused
+        # the flight after a one-sided STM32 reboot is matched; after a reboot that drops the
+        # link, or a GAP8 reset, the counter offset may be ambiguous, and then it is refused
         # (no match at all after it, which matched_wrongly above already holds to)
-        if row["after_reboot"] != "-" and "drops link" not in str(row["fault"]):
+        one_sided = "stm32 reboot" in str(row["fault"]) and "drops link" not in str(row["fault"])
+        if row["after_reboot"] != "-" and one_sided:
             got, post = map(int, str(row["after_reboot"]).split("/"))
             assert post >= 10 and got >= 0.95 * post, row
         # most intact frames get matched (a matcher that gives up would pass everything else)
