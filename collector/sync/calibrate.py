@@ -24,7 +24,7 @@ from collector.sync.latency import (
     estimate_latency,
     fit_stream_line,
 )
-from collector.sync.model import F64, FrameState, FrameStatus, SyncConfig
+from collector.sync.model import F64, FrameState, Placement, SyncConfig
 
 EPOCH_AXIS_NS = 10**15  # separates epochs on one axis for the latency fit (11.6 days)
 
@@ -100,8 +100,8 @@ class LatencyModel:
     def _pair_turns(self, prev: FrameState, frame: FrameState) -> bool:
         cfg = self.config
         return (
-            prev.status == FrameStatus.PLACED
-            and frame.status == FrameStatus.PLACED
+            prev.placement == Placement.PLACED
+            and frame.placement == Placement.PLACED
             and prev.consistent
             and frame.consistent
             and prev.state_epoch == frame.state_epoch

@@ -49,7 +49,7 @@ from collector.sync.model import (
     RANGE_VAR,
     EpochState,
     FrameState,
-    FrameStatus,
+    Placement,
     SyncConfig,
     SyncSummary,
 )
@@ -230,7 +230,7 @@ class SyncEngine:
                     epoch = e
             frame.state_epoch = epoch
             if not frame.ok or epoch < 0:
-                frame.status = FrameStatus.UNPLACED
+                frame.placement = Placement.UNPLACED
                 frame.reason = "no tick (damaged frame)" if not frame.ok else "before the state log"
                 continue
             ep = self._epochs[epoch]
@@ -239,7 +239,7 @@ class SyncEngine:
             elapsed = (frame.host_ns - hosts[i]) * self.config.time_scale
             frame.coarse_tick = ep.arrival_tick[i] + elapsed / self.config.nominal_tick_ns
             if not ep.offset_decided:
-                frame.status = FrameStatus.OFFSET
+                frame.placement = Placement.OFFSET
                 ep.offset_frames.append(frame)
                 continue
             self._place_on(ep, frame)
@@ -247,7 +247,7 @@ class SyncEngine:
     def _place_on(self, ep: EpochState, frame: FrameState) -> None:
         """Queue a frame for its segment on ``ep``'s counter, or say why it cannot be."""
         cfg = self.config
-        frame.status = FrameStatus.UNPLACED
+        frame.placement = Placement.UNPLACED
         if ep.offset is None:
             refused = ep.decision.describe() if ep.decision is not None else "unknown"
             frame.reason = f"STM32 reboot: counter offset {refused}"
@@ -265,7 +265,7 @@ class SyncEngine:
             # cannot be equalled.
             frame.reason = "arrived after its segment was placed"
             return
-        frame.status = FrameStatus.WAITING
+        frame.placement = Placement.WAITING
         bisect.insort(ep.frames, frame, key=lambda f: (f.clock_tick, f.rank))
 
     def _decide_offsets(self) -> bool:
@@ -299,9 +299,9 @@ class SyncEngine:
         return self._frame_watermark >= end or self._state_watermark >= end + hold
 
     def _decided(self, frame: FrameState, extra_ticks: int) -> bool:
-        if frame.status == FrameStatus.UNPLACED:
+        if frame.placement == Placement.UNPLACED:
             return True
-        if frame.status != FrameStatus.PLACED:
+        if frame.placement != Placement.PLACED:
             return False
         ep = self._epochs[frame.state_epoch]
         done = ep.closed and ep.next_segment * self.config.segment_ticks > ep.max_tick
@@ -348,14 +348,14 @@ class SyncEngine:
         result: dict[int, SyncMatch] = {}
         by_epoch: dict[int, list[FrameState]] = {}
         for frame in ready:
-            if frame.status == FrameStatus.PLACED and frame.consistent:
+            if frame.placement == Placement.PLACED and frame.consistent:
                 by_epoch.setdefault(frame.state_epoch, []).append(frame)
             else:
                 # Not placed on a state clock: the nominal tick is all we know.
                 t_e = (
                     max(frame.tick, 0) * nominal + nominal / 2 - self._latency.frame_latency(frame)
                 )
-                placed = frame.status == FrameStatus.PLACED
+                placed = frame.placement == Placement.PLACED
                 result[frame.rank] = SyncMatch(
                     frame.seq,
                     frame.tick,
@@ -395,7 +395,7 @@ class SyncEngine:
             line = ep.last_line
             oldest = cfg.time_scale * (line.intercept_ns + line.slope_ns * start_tick - ep.anchor)
             for f in pending:
-                if f.state_epoch == ep.index and f.status == FrameStatus.PLACED:
+                if f.state_epoch == ep.index and f.placement == Placement.PLACED:
                     oldest = min(oldest, f.latch_ns)
             floor = oldest - latency - cfg.max_gap_ns - 4 * cfg.nominal_tick_ns
             if not self._latency.frozen:

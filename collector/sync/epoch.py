@@ -17,7 +17,7 @@ from collections import deque
 import numpy as np
 
 from collector.sync.clock import ClockLine, envelope_line, fit_plausible_line
-from collector.sync.model import EpochState, FrameStatus, SyncConfig
+from collector.sync.model import EpochState, Placement, SyncConfig
 from collector.sync.segment import SegmentInput, place_segment, window_line
 
 
@@ -134,7 +134,8 @@ class EpochClock:
             for frame, latch, ok in zip(
                 core_frames, res.frame_latch_ns.tolist(), res.frame_consistent.tolist(), strict=True
             ):
-                frame.status, frame.latch_ns, frame.consistent = FrameStatus.PLACED, latch, bool(ok)
+                frame.placement = Placement.PLACED
+                frame.latch_ns, frame.consistent = latch, bool(ok)
                 ep.placed_frames.append(frame)
                 since = float(frame.host_ns - ep.first_host_ns)
                 phase = (since - res.line.intercept_ns) / res.line.slope_ns - frame.clock_tick
@@ -217,6 +218,6 @@ def consolidate(ep: EpochState) -> None:
 def close_frames(ep: EpochState) -> None:
     """The epoch ended before these frames' segment: they are emitted unmatched."""
     for frame in ep.frames:
-        frame.status = FrameStatus.UNPLACED
+        frame.placement = Placement.UNPLACED
         frame.reason = "after the last state sample of its STM32 epoch"
     ep.frames = []

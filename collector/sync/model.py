@@ -150,7 +150,9 @@ class FrameTable:
     mean_linear: F64 | None = None  # mean linear intensity of the decoded image (NaN: unknown)
 
 
-class FrameStatus(IntEnum):
+class Placement(IntEnum):
+    """Where the engine is in placing one camera frame on its state epoch's clock."""
+
     PENDING = 0  # waiting for its state epoch to be known
     WAITING = 1  # assigned to an epoch, waiting for its segment
     PLACED = 2
@@ -169,7 +171,7 @@ class FrameState:
     shift_px: float
     ok: bool
     camera_epoch: int
-    status: FrameStatus = FrameStatus.PENDING
+    placement: Placement = Placement.PENDING
     state_epoch: int = -1
     latch_ns: float = math.nan
     consistent: bool = False
