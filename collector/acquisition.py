@@ -17,8 +17,7 @@ from collector.errors import RecordingError
 from collector.live import LinkEvent, LiveLink
 from collector.matching import FrameEvent, MatchMessage, OnlineMatcher, StateSample
 from collector.mcap_sink import PART_SUFFIX, McapSink, PartFile
-from collector.recorder import _collector_metadata as collector_metadata
-from collector.session import RecordConfig, RecordingSession, RecordResult
+from collector.session import RecordConfig, RecordingSession, RecordResult, collector_metadata
 from schemas import topics
 
 MatchListener = Callable[[Sequence[MatchMessage]], None]

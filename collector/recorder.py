@@ -10,7 +10,6 @@ metadata, the summary, ``fsync``, rename ``.mcap.part`` -> ``.mcap``. A ``kill -
 
 from __future__ import annotations
 
-import json
 import queue
 import signal
 import threading
@@ -23,7 +22,6 @@ from rich.console import Console
 from rich.live import Live
 from rich.text import Text
 
-from collector import __version__
 from collector.camera.client import CameraClient
 from collector.camera.frame import DecodedFrame, DecoderCounters, FrameStatus
 from collector.errors import RecordingError
@@ -32,12 +30,12 @@ from collector.mcap_sink import PART_SUFFIX, McapSink, PartFile
 from collector.pilot.run import PilotKind, PilotRun
 from collector.radio import RadioClient, RadioSample
 from collector.session import (
-    CAMERA_PROTOCOL,
     LogEvent,
     RecordConfig,
     RecordingSession,
     RecordResult,
     _Event,
+    collector_metadata,
 )
 from schemas import topics
 
@@ -104,22 +102,6 @@ class _Progress:
                 f"drops {drops}  anomalies {camera.anomalies}  link losses {losses}"
             )
         )
-
-
-def _collector_metadata(config: RecordConfig, started_ns: int) -> dict[str, str]:
-    blocks = [
-        {"name": b.name, "period_ms": b.period_ms, "variables": list(b.variables)}
-        for b in config.blocks
-    ]
-    return {
-        "version": __version__,
-        "radio_uri": config.radio_uri,
-        "camera_uri": config.camera_uri,
-        "log_config": json.dumps(blocks),
-        "camera_protocol": CAMERA_PROTOCOL,
-        "started_ns": str(started_ns),
-        "flush_interval_ms": str(config.flush_interval_ns // 1_000_000),
-    }
 
 
 def record(
@@ -210,7 +192,7 @@ def _run(
     session = RecordingSession(sink, config, matcher, lambda: camera.decoder.counters)
     for name, record_ in config.metadata.items():
         sink.add_metadata(name, record_)
-    sink.add_metadata(topics.META_COLLECTOR, _collector_metadata(config, started_ns))
+    sink.add_metadata(topics.META_COLLECTOR, collector_metadata(config, started_ns))
     if pilot is not None:
         sink.add_metadata(topics.META_PILOT, pilot.metadata())
     start_s = time.monotonic()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -11,7 +12,7 @@ from foxglove_schemas_protobuf.CompressedImage_pb2 import CompressedImage
 from foxglove_schemas_protobuf.FrameTransform_pb2 import FrameTransform
 from foxglove_schemas_protobuf.Log_pb2 import Log
 
-from collector import messages
+from collector import __version__, messages
 from collector.camera.frame import DecodedFrame, DecoderCounters, FrameStatus
 from collector.matching import FrameEvent, MatchMessage, OnlineMatcher, StateSample
 from collector.mcap_sink import DEFAULT_FLUSH_INTERVAL_NS, McapSink
@@ -84,6 +85,23 @@ class RecordResult:
             f"{c.phantom_soi}, duplicate tick {c.duplicate_tick}, gaps {c.gaps}); link losses "
             f"radio {self.radio_losses}, camera {self.camera_losses}{pilot}"
         )
+
+
+def collector_metadata(config: RecordConfig, started_ns: int) -> dict[str, str]:
+    """The ``collector`` metadata record of a recording that started at ``started_ns``."""
+    blocks = [
+        {"name": b.name, "period_ms": b.period_ms, "variables": list(b.variables)}
+        for b in config.blocks
+    ]
+    return {
+        "version": __version__,
+        "radio_uri": config.radio_uri,
+        "camera_uri": config.camera_uri,
+        "log_config": json.dumps(blocks),
+        "camera_protocol": CAMERA_PROTOCOL,
+        "started_ns": str(started_ns),
+        "flush_interval_ms": str(config.flush_interval_ns // 1_000_000),
+    }
 
 
 @dataclass(frozen=True, slots=True)
