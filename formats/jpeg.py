@@ -1,19 +1,56 @@
-"""Pure. JPEG bytes <-> grayscale arrays, and the frame size read from the SOF header.
-
-:func:`jpeg_dimensions` reads width and height without decoding the entropy data, so original
-frames are exported as received (never re-encoded) at the cost of a header scan.
-"""
+"""Pure. JPEG bytes <-> grayscale arrays, and the one walk over a JPEG header's marker segments
+(the frame size read from SOF without decoding)."""
 
 from __future__ import annotations
+
+import struct
+from collections.abc import Iterator
 
 import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-_SOF_MARKERS = frozenset(
+SOF_MARKERS = frozenset(
     {0xC0, 0xC1, 0xC2, 0xC3, 0xC5, 0xC6, 0xC7, 0xC9, 0xCA, 0xCB, 0xCD, 0xCE, 0xCF}
 )
+SOS = 0xDA
+_FILL = 0xFF
 _STANDALONE = frozenset({0x01, *range(0xD0, 0xD8)})
+
+
+Segment = tuple[int, int, int]  # (marker, offset of its FF, end just past the segment)
+
+
+def iter_segments(buf: bytes | bytearray, start: int = 0) -> Iterator[Segment]:
+    """The marker segments ``(marker, offset, end)`` after the SOI at ``buf[start]``, up to and
+    including SOS.
+
+    Stops where fewer than 4 bytes are left (the caller tells a cut header by the missing SOS).
+    A fill byte (``FF FF``) is a 1-byte segment, a standalone marker (TEM, RSTn) a 2-byte one;
+    any other ends where its length field says (unchecked). ValueError at a byte that is no
+    marker.
+    """
+    pos, n = start + 2, len(buf)
+    while pos + 4 <= n:
+        if buf[pos] != 0xFF:
+            raise ValueError(f"bad JPEG marker at byte {pos}")
+        marker = buf[pos + 1]
+        if marker == _FILL:
+            end = pos + 1
+        elif marker in _STANDALONE:
+            end = pos + 2
+        else:
+            end = pos + 2 + (buf[pos + 2] << 8 | buf[pos + 3])
+        yield marker, pos, end
+        if marker == SOS:
+            return
+        pos = end
+
+
+def sof_dimensions(buf: bytes | bytearray, offset: int) -> tuple[int, int]:
+    """(width, height) of the SOFn segment at ``offset``, whose first 9 bytes are in ``buf``."""
+    height, width = struct.unpack_from(">HH", buf, offset + 5)
+    return width, height
 
 
 def jpeg_dimensions(jpeg: bytes) -> tuple[int, int]:
@@ -24,27 +61,11 @@ def jpeg_dimensions(jpeg: bytes) -> tuple[int, int]:
     """
     if jpeg[:2] != b"\xff\xd8":
         raise ValueError("not a JPEG (no SOI)")
-    i, n = 2, len(jpeg)
-    while i + 4 <= n:
-        if jpeg[i] != 0xFF:
-            raise ValueError(f"bad JPEG marker at byte {i}")
-        marker = jpeg[i + 1]
-        if marker == 0xFF:  # fill byte
-            i += 1
-            continue
-        if marker in _STANDALONE:
-            i += 2
-            continue
-        length = int.from_bytes(jpeg[i + 2 : i + 4], "big")
-        if marker in _SOF_MARKERS:
-            if i + 9 > n:
+    for marker, offset, _ in iter_segments(jpeg):
+        if marker in SOF_MARKERS:
+            if offset + 9 > len(jpeg):
                 break
-            height = int.from_bytes(jpeg[i + 5 : i + 7], "big")
-            width = int.from_bytes(jpeg[i + 7 : i + 9], "big")
-            return width, height
-        if marker == 0xDA:  # start of scan before any SOF
-            break
-        i += 2 + length
+            return sof_dimensions(jpeg, offset)
     raise ValueError("no SOF segment in JPEG header")
 
 

@@ -8,6 +8,8 @@ from array import array
 from dataclasses import dataclass
 from enum import StrEnum
 
+from formats.jpeg import SOS, iter_segments
+
 try:
     from collector.camera import _jpegscan
 except ImportError as err:  # a source tree whose extension was never compiled
@@ -67,7 +69,8 @@ _TABLE_CACHE: dict[bytes, HuffmanTables | None] = {}
 def parse_tables(header: bytes) -> HuffmanTables | None:
     """The scan's Huffman tables and block count, or None when unsupported (cached per header).
 
-    Raises IndexError or struct.error on a damaged header (e.g. a DHT short of its symbols).
+    Raises IndexError, struct.error or ValueError on a damaged header (e.g. a DHT short of its
+    symbols).
     """
     cached = _TABLE_CACHE.get(header)
     if cached is not None or header in _TABLE_CACHE:
@@ -75,11 +78,8 @@ def parse_tables(header: bytes) -> HuffmanTables | None:
     tables: dict[tuple[int, int], array[int]] = {}
     size: tuple[int, int] | None = None
     selectors: tuple[int, int] | None = None
-    pos = 2
-    while pos + 4 <= len(header):
-        marker = header[pos + 1]
-        (length,) = struct.unpack_from(">H", header, pos + 2)
-        body = header[pos + 4 : pos + 2 + length]
+    for marker, offset, end in iter_segments(header):
+        body = header[offset + 4 : end]
         if marker == 0xC4:
             i = 0
             while i + 17 <= len(body):
@@ -95,11 +95,8 @@ def parse_tables(header: bytes) -> HuffmanTables | None:
             size = ((width + 7) // 8, (height + 7) // 8)
         elif marker in (0xC1, 0xC2, 0xC3, 0xDD):
             break  # extended/progressive/lossless or restart intervals: not checked here
-        elif marker == 0xDA:
-            if body[0] == 1:
-                selectors = (body[2] >> 4, body[2] & 0x0F)
-            break
-        pos += 2 + length
+        elif marker == SOS and body[0] == 1:
+            selectors = (body[2] >> 4, body[2] & 0x0F)
     result = None
     if size is not None and selectors is not None:
         dc, ac = tables.get((0, selectors[0])), tables.get((1, selectors[1]))
@@ -113,7 +110,7 @@ def parse_tables(header: bytes) -> HuffmanTables | None:
 def _tables_or_none(header: bytes) -> HuffmanTables | None:
     try:
         return parse_tables(header)
-    except (IndexError, struct.error):  # a damaged header (e.g. a DHT short of its symbols)
+    except (IndexError, struct.error, ValueError):  # a damaged header (a DHT short of symbols)
         return None
 
 

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import struct
 from dataclasses import dataclass
 from enum import StrEnum
 
 import cv2
 import numpy as np
 
+from formats.jpeg import SOF_MARKERS, SOS, iter_segments, sof_dimensions
 from schemas.wire import NinaOrder
 
 MAX_HEADER_BYTES = 4096  # the GAP8 header is 306 B; anything longer is not a header
@@ -18,9 +18,6 @@ MAX_BODY_BYTES = 512 * 1024  # a QVGA JPEG is < 30 KB; a body this long means a 
 
 
 _HEADER_MARKERS = frozenset({0xDB, 0xC4, 0xC0, 0xC1, 0xC2, 0xDA, 0xDD, 0xFE, *range(0xE0, 0xF0)})
-
-
-_SOF_MARKERS = frozenset({0xC0, 0xC1, 0xC2})
 
 
 class FrameStatus(StrEnum):
@@ -133,27 +130,25 @@ def parse_header(buf: bytes | bytearray, start: int) -> tuple[int, JpegHeader | 
     """
     pos = start + 2
     size: tuple[int, int] | None = None
-    while True:
-        if pos + 4 > len(buf):
-            return (_NEED_MORE, None) if pos - start < MAX_HEADER_BYTES else (_INVALID, None)
-        if buf[pos] != 0xFF or buf[pos + 1] not in _HEADER_MARKERS:
-            return _INVALID, None
-        marker = buf[pos + 1]
-        (length,) = struct.unpack_from(">H", buf, pos + 2)
-        end = pos + 2 + length
-        if length < 2 or end - start > MAX_HEADER_BYTES:
-            return _INVALID, None
-        if marker in _SOF_MARKERS:
-            if end > len(buf):
-                return _NEED_MORE, None
-            if length < 8:
+    try:
+        for marker, offset, end in iter_segments(buf, start):
+            if marker not in _HEADER_MARKERS or end - offset < 4:
                 return _INVALID, None
-            height, width = struct.unpack_from(">HH", buf, pos + 5)
-            size = (width, height)
-        if marker == 0xDA:  # SOS: the entropy data follows
-            if end > len(buf):
-                return _NEED_MORE, None
-            if size is None:
+            if end - start > MAX_HEADER_BYTES:
                 return _INVALID, None
-            return end, JpegHeader(bytes(buf[start:end]), size[0], size[1])
-        pos = end
+            if marker in SOF_MARKERS:
+                if end > len(buf):
+                    return _NEED_MORE, None
+                if end - offset < 10:
+                    return _INVALID, None
+                size = sof_dimensions(buf, offset)
+            if marker == SOS:  # the entropy data follows
+                if end > len(buf):
+                    return _NEED_MORE, None
+                if size is None:
+                    return _INVALID, None
+                return end, JpegHeader(bytes(buf[start:end]), size[0], size[1])
+            pos = end
+    except ValueError:  # no marker where one must be
+        return _INVALID, None
+    return (_NEED_MORE, None) if pos - start < MAX_HEADER_BYTES else (_INVALID, None)
