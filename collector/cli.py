@@ -124,6 +124,19 @@ def inspect_command(
     from collector.sync.quality import format_sync_quality, sync_quality
     from collector.sync.recording_io import read_matches
 
+    checked = None
+    if plot is not None:
+        from collector.sync.plot import is_plot
+        from formats.outputs import check_output
+
+        checked = check_output(
+            plot,
+            [file],
+            option="--plot",
+            overwrite=True,
+            kind="a plot written by `dronet-collect inspect --plot`",
+            ours=is_plot,
+        )
     result = inspect_file(file)
     matches, sync_metadata = read_matches(file)
     quality = sync_quality(matches, sync_metadata)
@@ -131,6 +144,8 @@ def inspect_command(
         from collector.sync.plot import write_residual_histogram  # matplotlib
 
         write_residual_histogram(plot, matches, quality, file.name)
+        if checked is not None and checked.replaced_line() is not None:
+            typer.echo(checked.replaced_line(), err=True)
     if as_json:
         typer.echo(json.dumps({**json.loads(result.to_json()), "sync": quality.to_dict()}))
     else:
@@ -143,14 +158,21 @@ def recover_command(
         Path, typer.Argument(exists=True, dir_okay=False, help="Truncated or damaged MCAP.")
     ],
     out: Annotated[Path, typer.Option("-o", "--out", help="The complete MCAP to write.")],
+    overwrite: Annotated[
+        bool, typer.Option(help="Replace an existing --out written by an earlier recover.")
+    ] = False,
 ) -> None:
     """Salvage a crashed recording (e.g. NAME.mcap.part) into a complete MCAP file.
 
     Exit 0 when nothing was lost, 3 when something was (the kept part is written anyway).
     """
     from collector.recover import recover_file
+    from collector.sync.cli import check_mcap_output
 
+    checked = check_mcap_output(out, source, "recover", overwrite=overwrite)
     report = recover_file(source, out)
+    if checked.replaced_line() is not None:
+        typer.echo(checked.replaced_line())
     typer.echo(f"wrote {out}")
     typer.echo("\n".join(report.summary_lines()))
     if report.lost_anything:

@@ -38,7 +38,8 @@ from collector.losses import LossLedger, TopicLoss
 from collector.mcap_sink import READ_ERRORS, write_atomically
 from collector.sync import SyncConfig
 from collector.sync.cli import resync_file
-from schemas.topics import SYNC_MATCH
+from formats.outputs import overlap
+from schemas.topics import META_OUTPUT, SYNC_MATCH
 
 MAGIC = b"\x89MCAP0\r\n"
 _FRAME = struct.Struct("<BQ")
@@ -177,7 +178,7 @@ class _Rewriter:
             self.first_log_time_ns = (
                 record.log_time if first is None else min(first, record.log_time)
             )
-        elif isinstance(record, Metadata):
+        elif isinstance(record, Metadata) and record.name != META_OUTPUT:
             self.writer.add_metadata(record.name, dict(record.metadata))
             self.metadata += 1
         elif isinstance(record, Attachment):
@@ -235,6 +236,7 @@ def recover_stream(source: IO[bytes], out: IO[bytes]) -> RecoveryReport:
             rewriter.add(record)
     if rewriter is None:
         raise RecordingError("the MCAP file ends before its header record; nothing to recover")
+    rewriter.writer.add_metadata(META_OUTPUT, {"command": "recover"})
     rewriter.writer.finish()  # type: ignore[no-untyped-call]
     if lost and not why:
         why = f"{lost} chunks failed their CRC or did not decompress"
@@ -265,7 +267,7 @@ def count_messages(stream: IO[bytes]) -> int:
 def recover_file(source: Path, target: Path) -> RecoveryReport:
     """Recover ``source`` into ``target`` (written atomically), verify ``target``, then match
     its frames again (as ``resync``), so its ``/sync/match`` covers every kept frame."""
-    if source.resolve() == target.resolve():
+    if overlap(target, source) is not None:
         raise RecordingError(f"output {str(target)!r} is the input; write to another file")
     reports: list[RecoveryReport] = []
 
@@ -299,7 +301,7 @@ def _verify(target: Path, expected: int) -> None:
 def _resync(target: Path, report: RecoveryReport) -> RecoveryReport:
     """``target`` with ``/sync/match`` recomputed (the report says so), or as it is and why."""
     try:
-        matches, _metadata = resync_file(target, target, SyncConfig())
+        matches, _metadata = resync_file(target, target, SyncConfig(), command="recover")
     except (SyncError, RecordingError) as err:
         return replace(report, sync=f"{SYNC_MATCH}: not recomputed ({err})")
     held = report.messages_by_topic.get(SYNC_MATCH, 0)

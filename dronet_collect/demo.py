@@ -28,6 +28,7 @@ from dronet_collect.flights import (
     wait_until_recording,
 )
 from firmware_stubs.world.scenarios import SCENARIOS
+from formats.outputs import check_output
 from labeling.build.config import BuildConfig
 from labeling.build.outcome import BuildOutcome
 from labeling.build.pipeline import build_dataset
@@ -220,15 +221,25 @@ def collision_agreement(outcome: BuildOutcome, results: Sequence[FlightResult]) 
     return pd.DataFrame(rows, columns=["acquisition_id", "frames", "agree"])
 
 
+def _is_demo_output(path: Path) -> bool:
+    return (
+        path.is_dir()
+        and not path.is_symlink()
+        and ((path / MARKER).is_file() or not any(path.iterdir()))
+    )
+
+
 def _prepare(out: Path) -> Path:
-    if out.exists() and any(out.iterdir()) and not (out / MARKER).exists():
-        raise DemoError(
-            f"{str(out)!r} exists and is not a demo output; choose another --out or remove it"
-        )
-    if out.exists():
-        shutil.rmtree(out)
-    for sub in ("sessions", "logs", "truth"):
-        (out / sub).mkdir(parents=True)
+    checked = check_output(
+        out, [], option="--out", overwrite=True, kind="a demo output", ours=_is_demo_output
+    )
+    try:
+        if checked.replaces is not None:
+            shutil.rmtree(out)
+        for sub in ("sessions", "logs", "truth"):
+            (out / sub).mkdir(parents=True)
+    except OSError as err:
+        raise DemoError(f"cannot write the demo output {str(out)!r}: {err}") from err
     (out / MARKER).write_text("made by dronet-collect demo; the demo may replace this folder\n")
     return out
 

@@ -39,6 +39,7 @@ from labeling.dataset_schema import (
 )
 from labeling.errors import DatasetError
 from labeling.histogram import _plot_histogram
+from labeling.manifest import FORMAT as MANIFEST_FORMAT
 
 # the top-level data_card.md, shipped inside the package through the link labeling/data_card.md
 DEFAULT_TEMPLATE = Path(__file__).with_name("data_card.md")
@@ -225,7 +226,7 @@ def write_card_and_manifest(
     files = content_files(root, outcome.files)
     config = outcome.config
     manifest: dict[str, Any] = {
-        "format": "dronet-collect dataset",
+        "format": MANIFEST_FORMAT,
         "schema_version": SCHEMA_VERSION,
         "tool_version": tool_version(),
         "built_at": datetime.now(UTC).isoformat(timespec="seconds"),

@@ -75,6 +75,7 @@ def build(
         overwrite=overwrite,
         show_progress=progress,
         card_template=card_template,
+        inputs=[config] if config is not None else [],
     )
     print_build_summary(outcome)
 
@@ -93,6 +94,8 @@ def export(
     from labeling.export.pulp_dronet import export_pulp_dronet
 
     result = export_pulp_dronet(dataset, out, overwrite=overwrite)
+    if result.replaced is not None:
+        typer.echo(result.replaced)
     typer.echo(
         f"wrote {result.n_images} images in {result.n_acquisitions} acquisition folders to "
         f"{out} (PULP-Dronet v3 layout); train with: python training.py --data_path {out} "

@@ -16,6 +16,8 @@ if TYPE_CHECKING:
 
 def print_build_summary(outcome: BuildOutcome, console: Console | None = None) -> None:
     console = console or Console()
+    if outcome.replaced is not None:
+        console.print(outcome.replaced, highlight=False, markup=False)
     rows = outcome.rows
     table = Table(title=f"dataset {outcome.out}")
     for column in ("split", "acquisitions", "originals", "augmented", "collision", "yaw = 0"):

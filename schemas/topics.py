@@ -41,6 +41,7 @@ META_COLLECTOR: Final = "collector"  # version, URIs, log config, camera protoco
 META_SYNC: Final = "sync"  # tick period, drift, latency, epochs
 META_EMULATOR: Final = "emulator"  # seed, scenario; only when emulated
 META_PILOT: Final = "pilot"  # source, rate, mapping; only when the collector flies
+META_OUTPUT: Final = "output"  # {"command": "resync" | "recover"}: the command that wrote the file
 
 
 def log_block_topic(block_name: str) -> str:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -20,7 +21,8 @@ from collector.sync.quality import (
     sync_quality,
     time_scale_problem,
 )
-from collector.sync.recording_io import config_for, read_recording, write_resynced
+from collector.sync.recording_io import config_for, read_recording, write_resynced, written_by
+from formats.outputs import OutputCheck, check_output
 
 app = typer.Typer()
 
@@ -57,14 +59,20 @@ def resync_command(
         float | None,
         typer.Option(help="Emulator --time-scale (default: from the emulator metadata, else 1)."),
     ] = None,
+    overwrite: Annotated[
+        bool, typer.Option(help="Replace an existing --out written by an earlier resync.")
+    ] = False,
 ) -> None:
     """Match every frame to the state stream again and write the recording with the new
     /sync/match channel and sync metadata (the source file is not touched)."""
-    target = out or default_out(file)
-    if target.resolve() == file.resolve():
-        raise SyncError(f"--out {str(target)!r} is the input; choose another file")
-    if max_gap_ms <= 0 or (latency_ms is not None and latency_ms < 0):
-        raise SyncError(f"--max-gap-ms {max_gap_ms!r} must be > 0 and --latency-ms >= 0")
+    checked = check_mcap_output(out or default_out(file), file, "resync", overwrite=overwrite)
+    target = checked.path
+    if not math.isfinite(max_gap_ms) or max_gap_ms <= 0:
+        raise SyncError(f"--max-gap-ms {max_gap_ms!r} must be a number > 0 (milliseconds)")
+    if latency_ms is not None and (not math.isfinite(latency_ms) or latency_ms < 0):
+        raise SyncError(f"--latency-ms {latency_ms!r} must be a number >= 0 (milliseconds)")
+    if time_scale is not None and (not math.isfinite(time_scale) or time_scale <= 0):
+        raise SyncError(f"--time-scale {time_scale!r} must be a number > 0")
     with Progress(transient=True) as progress:
         task = progress.add_task("reading", total=None)
         base = SyncConfig(
@@ -72,8 +80,6 @@ def resync_command(
             latency_ns=None if latency_ms is None else round(latency_ms * 1e6),
         )
         if time_scale is not None:
-            if time_scale <= 0:
-                raise SyncError(f"--time-scale {time_scale!r} must be > 0")
             base = replace(base, time_scale=time_scale)
         matches, metadata = resync_file(
             file,
@@ -82,8 +88,23 @@ def resync_command(
             image_motion=image_motion,
             progress=lambda what, n: progress.update(task, description=what, advance=n),
         )
+    if checked.replaced_line() is not None:
+        typer.echo(checked.replaced_line())
     typer.echo(f"wrote {target}")
     typer.echo("\n".join(format_sync_quality(sync_quality(matches, metadata))))
+
+
+def check_mcap_output(out: Path, source: Path, command: str, *, overwrite: bool) -> OutputCheck:
+    """The output rule for a file ``command`` writes: never ``source``, and an existing file
+    only with ``overwrite`` when ``command`` wrote it."""
+    return check_output(
+        out,
+        [source],
+        option="--out",
+        overwrite=overwrite,
+        kind=f"an MCAP file written by `dronet-collect {command}`",
+        ours=lambda path: path.is_file() and written_by(path) == command,
+    )
 
 
 def resync_file(
@@ -93,6 +114,7 @@ def resync_file(
     *,
     image_motion: bool = True,
     progress: Callable[[str, int], None] | None = None,
+    command: str = "resync",
 ) -> tuple[tuple[SyncMatch, ...], dict[str, str]]:
     """Match ``file`` again into ``target`` (may be ``file``: written atomically); its matches
     and ``sync`` record. Raises SyncError when the ticks or the time scale are implausible."""
@@ -116,5 +138,5 @@ def resync_file(
             raise SyncError(f"{str(file)!r}: {problem}")
     say("writing", 0)
     metadata = result.summary.to_metadata()
-    write_resynced(file, target, result.matches, metadata)
+    write_resynced(file, target, result.matches, metadata, command=command)
     return result.matches, metadata

@@ -12,9 +12,22 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 
+from collector.errors import RecordingError
 from collector.sync.match import SyncMatch
 from collector.sync.quality import SyncQuality, residuals_ms
 from formats.atomic import write_atomically
+
+SOFTWARE = "dronet-collect inspect"  # the PNG's Software text: a plot ``--plot`` may replace
+
+
+def is_plot(path: Path) -> bool:
+    """Is ``path`` a PNG an earlier ``inspect --plot`` wrote?"""
+    try:
+        with path.open("rb") as stream:
+            head = stream.read(4096)
+    except OSError:
+        return False
+    return head.startswith(b"\x89PNG") and SOFTWARE.encode() in head
 
 
 def write_residual_histogram(
@@ -40,7 +53,7 @@ def write_residual_histogram(
         )  # fmt: skip
         buffer = io.BytesIO()
         fig.tight_layout()
-        fig.savefig(buffer, format="png")
+        fig.savefig(buffer, format="png", metadata={"Software": SOFTWARE})
     finally:
         plt.close(fig)
     data = buffer.getvalue()
@@ -48,4 +61,10 @@ def write_residual_histogram(
     def write(stream: IO[bytes]) -> None:
         stream.write(data)
 
-    write_atomically(path, write)
+    try:
+        write_atomically(path, write)
+    except OSError as err:
+        raise RecordingError(
+            f"cannot write --plot {str(path)!r} ({err.strerror or err}); choose a file in an "
+            "existing, writable folder"
+        ) from err

@@ -227,17 +227,36 @@ def match_json(match: SyncMatch) -> bytes:
     return json.dumps(match.to_json(), separators=(",", ":"), allow_nan=False).encode()
 
 
+def written_by(path: Path) -> str | None:
+    """The command that wrote ``path`` (its ``output`` metadata record: ``resync``,
+    ``recover``), None for a recording or anything else."""
+    try:
+        with path.open("rb") as stream:
+            for record in make_reader(stream).iter_metadata():
+                if record.name == topics.META_OUTPUT:
+                    return record.metadata.get("command")
+    except (OSError, *READ_ERRORS):
+        return None
+    return None
+
+
 def write_resynced(
-    source: Path, out: Path, matches: Iterable[SyncMatch], sync_metadata: Mapping[str, str]
+    source: Path,
+    out: Path,
+    matches: Iterable[SyncMatch],
+    sync_metadata: Mapping[str, str],
+    *,
+    command: str = "resync",
 ) -> int:
-    """Copy ``source`` to ``out`` with a new ``/sync/match`` channel; returns messages written."""
+    """Copy ``source`` to ``out`` with a new ``/sync/match`` channel and an ``output`` record
+    naming ``command``; returns messages written."""
     bodies = [(m.host_receive_ns, max(m.t_exposure_ns, 0), match_json(m)) for m in matches]
     written = 0
 
     def write(stream: IO[bytes]) -> None:
         nonlocal written
         with source.open("rb") as src:
-            written = _copy(src, stream, bodies, sync_metadata)
+            written = _copy(src, stream, bodies, sync_metadata, command)
 
     try:
         write_atomically(out, write)
@@ -256,6 +275,7 @@ def _copy(
     dst: IO[bytes],
     bodies: list[tuple[int, int, bytes]],
     sync_metadata: Mapping[str, str],
+    command: str,
 ) -> int:
     reader = make_reader(src)
     summary = reader.get_summary()
@@ -322,9 +342,10 @@ def _copy(
             attachment.media_type, attachment.data,
         )  # fmt: skip
     for record in reader.iter_metadata():
-        if record.name != topics.META_SYNC:
+        if record.name not in (topics.META_SYNC, topics.META_OUTPUT):
             writer.add_metadata(record.name, dict(record.metadata))
     writer.add_metadata(topics.META_SYNC, dict(sync_metadata))
+    writer.add_metadata(topics.META_OUTPUT, {"command": command})
     writer.finish()  # type: ignore[no-untyped-call]
     return len(pending)
 

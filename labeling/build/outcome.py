@@ -45,6 +45,7 @@ class BuildOutcome:
     written: tuple[WrittenAcquisition, ...]
     plan: PlanReport
     config: BuildConfig
+    replaced: str | None = None  # "replaced 'out' (...)" when an earlier dataset was replaced
 
     @property
     def rows(self) -> pd.DataFrame:

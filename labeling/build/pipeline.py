@@ -16,12 +16,14 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from formats.atomic import atomic_directory
+from formats.outputs import check_output
 from labeling.build.config import BuildConfig
 from labeling.build.outcome import BuildOutcome
 from labeling.build.plan import plan_dataset
 from labeling.build.writer import label_acquisition, write_acquisition
 from labeling.card import write_card_and_manifest
 from labeling.errors import DatasetError
+from labeling.manifest import is_dataset
 from labeling.recordings.load import find_recordings
 
 _R = TypeVar("_R")
@@ -113,11 +115,26 @@ def build_dataset(
     overwrite: bool = False,
     show_progress: bool = True,
     card_template: Path | None = None,
+    inputs: Sequence[Path] = (),
 ) -> BuildOutcome:
-    """Build ``out`` from the recordings in ``sessions``; nothing is left at ``out`` on failure."""
+    """Build ``out`` from the recordings in ``sessions``; nothing is left at ``out`` on failure.
+
+    ``out`` may not overlap ``sessions``, ``card_template`` or ``inputs`` (the config file);
+    ``overwrite`` replaces only an earlier dataset."""
+    sources = [sessions, *([card_template] if card_template else []), *inputs]
+    if sessions.is_file():
+        sources.append(sessions.with_name(f"{sessions.name.removesuffix('.mcap')}.overrides.json"))
+    target = check_output(
+        out,
+        sources,
+        option="--out",
+        overwrite=overwrite,
+        kind="a dataset made by `dronet-collect build`",
+        ours=is_dataset,
+    )
     paths = find_recordings(sessions)
     with (
-        atomic_directory(out, overwrite=overwrite) as tmp,
+        atomic_directory(out, overwrite=target.replaces is not None) as tmp,
         _worker_pool(workers, len(paths)) as pool,
         make_progress(show_progress) as progress,
     ):
@@ -150,6 +167,8 @@ def build_dataset(
             )
         except OSError as err:
             raise DatasetError(f"cannot write the dataset into {str(out)!r}: {err}") from err
-        outcome = BuildOutcome(out, tuple(labelled), tuple(written), plan, config)
+        outcome = BuildOutcome(
+            out, tuple(labelled), tuple(written), plan, config, replaced=target.replaced_line()
+        )
         write_card_and_manifest(outcome, tmp, card_template=card_template)
     return outcome

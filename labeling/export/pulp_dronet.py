@@ -35,17 +35,18 @@ import pandas as pd
 import pyarrow.parquet as pq
 
 from formats.atomic import atomic_directory
+from formats.outputs import check_output
 from labeling.build.split import SPLITS
 from labeling.dataset_schema import (
     CHARACTERISTIC_COLUMNS,
     DATA_DIR,
-    MANIFEST_FILE,
     PARTITION_KEY,
     STATES_DIR,
     STATES_SUFFIX,
     jpeg_column,
 )
 from labeling.errors import DatasetError
+from labeling.manifest import check_files, read_manifest
 
 PULP_YAW_NORMALISATION_DPS = 90.0  # utility.py: normalize_yaw_rate(yaw_rate, 90)
 LABELS_FILE = "labeled_images.csv"
@@ -62,20 +63,7 @@ _COLUMNS = ["frame_seq", "copy_index", "tick", "image", "yaw_rate", "collision"]
 class ExportResult:
     n_acquisitions: int
     n_images: int
-
-
-def read_manifest(dataset: Path) -> dict[str, Any]:
-    path = dataset / MANIFEST_FILE
-    try:
-        manifest: dict[str, Any] = json.loads(path.read_text())
-    except (OSError, ValueError) as err:
-        raise DatasetError(
-            f"{str(dataset)!r} is not a dataset made by `dronet-collect build` (no readable "
-            f"{MANIFEST_FILE}); build one first"
-        ) from err
-    if manifest.get("format") != "dronet-collect dataset":
-        raise DatasetError(f"{str(path)!r} is not a dronet-collect dataset manifest")
-    return manifest
+    replaced: str | None = None  # "replaced 'out' (...)" when an earlier export was replaced
 
 
 def image_name(tick: int, copy_index: int, frame_seq: int, duplicate_tick: bool) -> str:
@@ -154,9 +142,28 @@ def _export_acquisition(dataset: Path, acquisition_id: str, folder: Path) -> int
     return len(labels)
 
 
+def is_export(path: Path) -> bool:
+    """Is ``path`` a folder this export wrote (its ``acquisitions.csv`` index)?"""
+    try:
+        with (path / INDEX_FILE).open("rb") as stream:
+            return stream.readline().strip() == b"folder,acquisition_id"
+    except OSError:
+        return False
+
+
 def export_pulp_dronet(dataset: Path, out: Path, *, overwrite: bool = False) -> ExportResult:
-    """Write the PULP-Dronet v3 layout of a built dataset to ``out`` (atomically)."""
+    """Write the PULP-Dronet v3 layout of a built dataset to ``out`` (atomically); ``out`` may
+    not overlap ``dataset``, and ``overwrite`` replaces only an earlier export."""
+    target = check_output(
+        out,
+        [dataset],
+        option="--out",
+        overwrite=overwrite,
+        kind="a folder written by `dronet-collect export`",
+        ours=is_export,
+    )
     manifest = read_manifest(dataset)
+    check_files(dataset, manifest)
     if "acquisition" in out.resolve().name:
         raise DatasetError(
             f"output name {out.name!r} contains 'acquisition': PULP-Dronet's loader would take the "
@@ -164,7 +171,7 @@ def export_pulp_dronet(dataset: Path, out: Path, *, overwrite: bool = False) -> 
         )
     ids = [entry["acquisition_id"] for entry in manifest["inputs"] if entry.get("splits")]
     n_images = 0
-    with atomic_directory(out, overwrite=overwrite) as tmp:
+    with atomic_directory(out, overwrite=target.replaces is not None) as tmp:
         index = []
         for i, acquisition_id in enumerate(ids, start=1):
             folder = f"acquisition{i}"
@@ -178,4 +185,4 @@ def export_pulp_dronet(dataset: Path, out: Path, *, overwrite: bool = False) -> 
         pd.DataFrame(index, columns=["folder", "acquisition_id"]).to_csv(
             tmp / INDEX_FILE, index=False
         )
-    return ExportResult(len(ids), n_images)
+    return ExportResult(len(ids), n_images, target.replaced_line())

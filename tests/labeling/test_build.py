@@ -260,7 +260,9 @@ def test_existing_output_is_kept_without_overwrite(sessions: Path, tmp_path: Pat
     out.mkdir()
     (out / "keep.txt").write_text("mine")
     result = runner.invoke(app, ["build", str(sessions), "--out", str(out)])
-    assert result.exit_code == 2 and "--overwrite" in result.output
+    assert result.exit_code == 2 and "is not a dataset made by" in result.output
+    again = runner.invoke(app, ["build", str(sessions), "--out", str(out), "--overwrite"])
+    assert again.exit_code == 2 and "nothing was replaced" in again.output  # not ours
     assert (out / "keep.txt").read_text() == "mine"
 
 

@@ -131,7 +131,8 @@ def test_out_name_with_acquisition_is_refused(built: tuple[Path, Path], tmp_path
 
 
 def test_not_a_dataset(tmp_path: Path) -> None:
-    result = runner.invoke(app, ["export", str(tmp_path), "--out", str(tmp_path / "out")])
+    (tmp_path / "folder").mkdir()
+    result = runner.invoke(app, ["export", str(tmp_path / "folder"), "--out", str(tmp_path / "o")])
     assert result.exit_code == 2
     assert "not a dataset made by `dronet-collect build`" in result.output
     assert len(result.output.strip().splitlines()) == 1
