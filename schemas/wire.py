@@ -10,6 +10,8 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Final
 
+from schemas.errors import ConfigError
+
 # ------------------------------------------------------------------- default endpoints
 # Tests, benchmarks and the demo only ever use loopback; a real drone's address is only used
 # when a person passes it on the command line.
@@ -42,6 +44,40 @@ class NinaOrder(StrEnum):
 
     A = "A"  # legacy (<= 2020-12): FF D9, final‖tick, header
     B = "B"  # fixed (>= 2021-03): final‖tick, FF D9, header
+
+
+class CameraProtocol(StrEnum):
+    """Which AI-deck firmware streams the camera (``--camera-protocol``)."""
+
+    PULP = "pulp"  # pulp-dronet frame streamer: headerless TCP, GPIO tick trailer
+    CPX = "cpx"  # Bitcraze wifi-img-streamer: CPX packets, no tick
+
+
+def camera_protocol(value: str) -> CameraProtocol:
+    """``--camera-protocol`` as given; a bad value raises a one-line :class:`ConfigError`."""
+    try:
+        return CameraProtocol(value.strip().lower())
+    except ValueError:
+        choices = ", ".join(repr(p.value) for p in CameraProtocol)
+        raise ConfigError(
+            f"bad --camera-protocol {value!r}: expected one of {choices} (pulp: the pulp-dronet "
+            "firmware, cpx: Bitcraze's stock wifi-img-streamer)"
+        ) from None
+
+
+# CPX packet on TCP: u16 LE length (route + function + payload) | route | function | payload
+CPX_LENGTH_SIZE: Final = 2
+CPX_MAX_LENGTH: Final = 1022  # the MTU: so a data chunk carries at most 1020 B
+CPX_MAX_CHUNK: Final = CPX_MAX_LENGTH - 2
+CPX_ROUTE_IMAGE: Final = 0x63  # LP | source GAP8 (4) << 3 | destination host (3)
+CPX_ROUTE_LP: Final = 0x40  # "last packet": set on every chunk by the streamer, means nothing
+CPX_FUNCTION_APP: Final = 0x05
+CPX_IMAGE_MAGIC: Final = 0xBC
+CPX_IMAGE_HEADER: Final = "<BHHBBI"  # magic, width, height, depth, type (0 raw, 1 JPEG), size
+CPX_IMAGE_HEADER_SIZE: Final = 11
+CPX_TYPE_RAW: Final = 0
+CPX_TYPE_JPEG: Final = 1
+CPX_JPEG_BUFFER_BYTES: Final = 15 * 1024  # the streamer's encoder buffer; larger frames are cut
 
 
 # ------------------------------------------------------------------------------- CRTP

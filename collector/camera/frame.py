@@ -60,6 +60,7 @@ class DecodedFrame:
     nina_order: NinaOrder | None
     headerless: bool  # the first body of a connection, completed with a header seen later
     host_first_byte_ns: int = -1
+    tickless: bool = False  # a stream without ticks (CPX): ``tick`` is -1, /camera/frame has none
 
 
 @dataclass(frozen=True, slots=True)
@@ -84,6 +85,10 @@ class DecoderCounters:
     order_b: int = 0
     no_footer: int = 0  # bodies without FF D9 (NINA lost the footer write), rebuilt
     no_header: int = 0  # runs of RUNAWAY_FACTOR frames' bytes without a header, discarded
+    packets: int = 0  # CPX packets read
+    empty_chunks: int = 0  # CPX zero-length chunks (a JPEG of an exact multiple of 1020 B)
+    bad_packets: int = 0  # CPX packets out of place (a broken length, a header without data)
+    buffer_full: int = 0  # CPX frames cut at the streamer's 15 KB encoder buffer (truncated)
 
     @property
     def anomalies(self) -> int:
@@ -97,6 +102,7 @@ class DecoderCounters:
             + self.merged
             + self.no_footer
             + self.no_header
+            + self.bad_packets
         )
 
 

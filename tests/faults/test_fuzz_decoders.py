@@ -1,4 +1,4 @@
-"""The two decoders fuzzed for a bounded time (hypothesis, max_examples, no deadline).
+"""The decoders fuzzed for a bounded time (hypothesis, max_examples, no deadline).
 
 In the test command the campaign is derandomized: it explores the same 200 examples per test
 on every run, so a CI failure always reproduces locally and a landing never fails on luck.
@@ -9,6 +9,7 @@ test, 20 000 by default); every bug it finds is pinned below as an ``@example``.
   at arbitrary read boundaries come out byte-exact; damaged streams (flipped, inserted and
   deleted bytes, cuts, connection ends) raise nothing, and the counters account for every byte
   fed and every frame emitted.
+* The CPX image stream (:class:`collector.camera.cpx.CpxDecoder`): the same two properties.
 * CRTP log packets: cflib's decoding (``Log._new_packet_cb`` of a real ``Crazyflie``, the code
   the recorder runs) with our blocks of :data:`schemas.wire.LOG_BLOCKS`, then the recorder's
   24-bit tick unwrapper and JSON encoding: a well-formed packet gives exactly its values, a
@@ -30,12 +31,14 @@ from cflib.crazyflie.log import LogConfig
 from cflib.crtp.crtpstack import CRTPPacket, CRTPPort
 from hypothesis import example, given
 
+from collector.camera.cpx import CpxDecoder
 from collector.camera.frame import FrameStatus
 from collector.camera.stream import StreamDecoder
 from collector.matching import StateSample
 from collector.messages import log_block
 from collector.sync.clock import EpochRule, EpochTracker
 from schemas.wire import LOG_BLOCKS, LOG_TICK_MODULUS, LOG_TOC, LogType, NinaOrder
+from tests.collector.cpx_stream import stream as cpx_stream
 from tests.collector.gap8_stream import random_jpeg, split_jpeg, stream_writes
 from tests.conftest import property_settings
 
@@ -57,7 +60,9 @@ def _cut(data: bytes, cuts: list[int]) -> list[bytes]:
     return [data[a:b] for a, b in itertools.pairwise(points)]
 
 
-def _assert_accounted(decoder: StreamDecoder, fed: int, emitted: int, seqs: list[int]) -> None:
+def _assert_accounted(
+    decoder: StreamDecoder | CpxDecoder, fed: int, emitted: int, seqs: list[int]
+) -> None:
     counters = decoder.counters
     assert counters.bytes_in == fed
     assert counters.frames == emitted == sum(getattr(counters, c) for c in STATUS_COUNTERS)
@@ -163,6 +168,49 @@ def test_a_damaged_stream_raises_nothing_and_every_byte_is_counted(
     # a frame's entropy data comes from the stream: the output cannot hold more stream bytes
     header_len = len(decoder.header.data) if decoder.header is not None else 0
     assert sum(max(0, len(f.jpeg) - header_len - 2) for f in frames) <= len(buf)
+
+
+@FUZZ
+@given(n=st.integers(1, 6), cuts=st.lists(st.integers(0, 1 << 20), max_size=40))
+def test_an_intact_cpx_stream_cut_anywhere_comes_out_byte_exact(n: int, cuts: list[int]) -> None:
+    data = cpx_stream(JPEGS[:n])
+    decoder = CpxDecoder()
+    frames = []
+    for i, piece in enumerate(_cut(data, cuts)):
+        frames += decoder.feed(piece, i)
+    assert [f.jpeg for f in frames] == JPEGS[:n]
+    assert [f.status for f in frames] == [FrameStatus.OK] * n
+    frames += decoder.end_of_connection(10**9, deliberate=True)
+    _assert_accounted(decoder, len(data), len(frames), [f.seq for f in frames])
+
+
+@FUZZ
+@given(
+    n=st.integers(1, 6),
+    edits=st.lists(_edit, max_size=12),
+    cuts=st.lists(st.integers(0, 1 << 20), max_size=30),
+    prefix=st.binary(max_size=600),
+)
+def test_a_damaged_cpx_stream_raises_nothing_and_every_byte_is_counted(
+    n: int, edits: list[tuple[str, int, bytes]], cuts: list[int], prefix: bytes
+) -> None:
+    buf, ends = _damage(prefix + cpx_stream(JPEGS[:n]), edits)
+    decoder = CpxDecoder()
+    frames = []
+    pos = 0
+    for i, piece in enumerate(_cut(bytes(buf), cuts + sorted(ends))):
+        frames += decoder.feed(piece, i)
+        pos += len(piece)
+        if pos in ends:
+            frames += decoder.end_of_connection(i)
+    frames += decoder.end_of_connection(10**9)
+    _assert_accounted(decoder, len(buf), len(frames), [f.seq for f in frames])
+    for frame in frames:
+        if frame.status is FrameStatus.OK:
+            assert frame.jpeg.startswith(b"\xff\xd8") and frame.jpeg.endswith(b"\xff\xd9")
+        if frame.status is FrameStatus.TRUNCATED:
+            assert frame.jpeg == b""
+    assert sum(max(0, len(f.jpeg) - 2) for f in frames) <= len(buf)  # + FF D9 when lost
 
 
 # ------------------------------------------------------------------------- CRTP log packets
