@@ -9,9 +9,10 @@ from typing import Annotated
 
 import typer
 
-from firmware_stubs.faults import describe_faults, parse_faults
+from firmware_stubs.faults import check_protocol, describe_faults, parse_faults
 from firmware_stubs.world.scenarios import DEFAULT_SCENARIO, SCENARIOS
 from schemas.wire import DEFAULT_CAMERA_PORT, DEFAULT_RADIO_PORT, NOMINAL_FPS
+from schemas.wire import camera_protocol as camera_protocol_of
 
 app = typer.Typer()
 
@@ -64,6 +65,13 @@ def emulate(
             "waits on the floor until armed and flown through the link (cflib's commander)."
         ),
     ] = "scripted",
+    camera_protocol: Annotated[
+        str,
+        typer.Option(
+            help="pulp: the pulp-dronet frame streamer (GPIO tick in every frame); cpx: "
+            "Bitcraze's stock wifi-img-streamer (CPX packets, no tick)."
+        ),
+    ] = "pulp",
     list_scenarios: Annotated[
         bool, typer.Option("--list-scenarios", help="Print the scenarios and exit.")
     ] = False,
@@ -88,6 +96,9 @@ def emulate(
         for name, default, text in describe_faults():
             typer.echo(f"{name:18s} default {default:8s} {text}")
         return
+    protocol = camera_protocol_of(camera_protocol)
+    faults = parse_faults(fault or [])
+    check_protocol(faults, protocol)
     from firmware_stubs.config import EmulatorConfig
     from firmware_stubs.server import Emulator  # cv2, pyarrow: when emulating
 
@@ -100,9 +111,10 @@ def emulate(
         camera_port=camera_port,
         duration_s=duration,
         truth_dir=truth,
-        faults=parse_faults(fault or []),
+        faults=faults,
         start_on_connect=start_on_connect,
         pilot=pilot,
+        camera_protocol=protocol,
     )
     emulator = Emulator(config)
 

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from firmware_stubs.faults import Faults
+from schemas.wire import CameraProtocol
 
 
 @dataclass(frozen=True, slots=True)
@@ -29,3 +30,5 @@ class EmulatorConfig:
     # "scripted": the built-in pilot flies and setpoints are ignored; "remote": the drone sits
     # on the floor until armed and flown through the link (cflib's commander), like a real one
     pilot: str = "scripted"
+    # which AI-deck firmware streams the camera: pulp-dronet's (GPIO tick) or Bitcraze's CPX
+    camera_protocol: CameraProtocol = CameraProtocol.PULP

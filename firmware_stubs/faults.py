@@ -11,7 +11,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass, fields, replace
 
 from firmware_stubs.errors import EmulatorError
-from schemas.wire import NinaOrder
+from schemas.wire import CameraProtocol, NinaOrder
 
 
 @dataclass(frozen=True, slots=True)
@@ -58,6 +58,8 @@ class Faults:
     setpoint_loss: float = 0.0  # probability that a setpoint packet never reaches the STM32
     setpoint_dup: float = 0.0  # probability that a setpoint packet reaches it twice
     setpoint_reorder: float = 0.0  # probability that a setpoint is held back behind the next
+    cpx_buffer_bytes: int = 15 * 1024  # CPX: the encoder buffer; bigger frames are cut there
+    cpx_lost_empty: float = 0.0  # CPX: probability that a frame's zero-length chunk is lost
 
 
 FAULT_HELP: dict[str, str] = {
@@ -112,7 +114,14 @@ FAULT_HELP: dict[str, str] = {
     "setpoint_dup": "probability that a setpoint packet reaches the STM32 twice",
     "setpoint_reorder": "probability that a setpoint packet is held back and delivered after the "
     "next one (the drone flies the older one last)",
+    "cpx_buffer_bytes": "CPX: the streamer's JPEG buffer; a frame over it is cut there and the "
+    "rest shifts into the next frame (both damaged, §5.4); default 15 KB",
+    "cpx_lost_empty": "CPX: probability that the zero-length chunk after an entropy size of an "
+    "exact multiple of 1020 B is lost (a byte-counting receiver must not need it)",
 }
+
+# faults of the pulp-dronet stream's own framing: refused with --camera-protocol cpx
+PULP_ONLY = ("nina_order", "final_4b", "soi_straddle", "no_eoi", "nina_restart_s", "gap8_reset_s")
 
 
 PROBABILITIES = (
@@ -129,6 +138,7 @@ PROBABILITIES = (
     "setpoint_loss",
     "setpoint_dup",
     "setpoint_reorder",
+    "cpx_lost_empty",
 )
 
 
@@ -137,6 +147,19 @@ def describe_faults() -> list[tuple[str, str, str]]:
     helps = FAULT_HELP
     defaults = Faults()
     return [(f.name, str(getattr(defaults, f.name)), helps.get(f.name, "")) for f in fields(Faults)]
+
+
+def check_protocol(faults: Faults, protocol: CameraProtocol) -> None:
+    """Refuse a fault of the pulp-dronet stream's framing on a CPX stream."""
+    if protocol is not CameraProtocol.CPX:
+        return
+    nominal = Faults()
+    used = [name for name in PULP_ONLY if getattr(faults, name) != getattr(nominal, name)]
+    if used:
+        raise EmulatorError(
+            f"fault {used[0]!r} belongs to the pulp-dronet stream; drop it or use "
+            "--camera-protocol pulp"
+        )
 
 
 def parse_faults(items: Iterable[str]) -> Faults:

@@ -29,10 +29,18 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from firmware_stubs.cpx import cpx_frame
 from firmware_stubs.jpeg import encode_gap8, split_chunks
 from firmware_stubs.world.drone import Drone
 from firmware_stubs.world.world import first_hit
-from schemas.wire import JPEG_EOI, NOMINAL_FPS, NinaOrder
+from schemas.wire import (
+    CPX_JPEG_BUFFER_BYTES,
+    CPX_MAX_CHUNK,
+    JPEG_EOI,
+    NOMINAL_FPS,
+    CameraProtocol,
+    NinaOrder,
+)
 
 READOUT_NS = 8_000_000
 CHUNK_NS = 3_200_000
@@ -47,9 +55,9 @@ class FrameTruth:
     """Ground truth of one frame (a row of frames.parquet, minus what the link adds)."""
 
     seq: int  # GAP8 capture counter since boot (gaps = frames never sent)
-    tick: int  # the u64 trailer value
+    tick: int  # the u64 trailer value (-1: CPX, no tick)
     exposure_ns: int  # mid-exposure, ns since the reset pulse
-    latch_ns: int  # when the trailer tick was latched
+    latch_ns: int  # when the trailer tick was latched (CPX: when encoding ended)
     range_true_mm: int  # geometric distance along the heading at mid-exposure
     ahead: str  # what that distance is to: "wall", "object", "pedestrian" or "none"
     yaw_rate_cmd: float  # the pilot's normalised yaw stick [-1, 1] at mid-exposure
@@ -95,6 +103,9 @@ class Gap8Config:
     reset_at_ns: int = -1  # fault: GAP8-only reset here
     wifi_kbps: float = 0.0  # fault: link throughput (0 = unlimited)
     wifi_sigma: float = 0.0
+    protocol: CameraProtocol = CameraProtocol.PULP  # cpx: Bitcraze's streamer, no tick (§5)
+    cpx_buffer_bytes: int = CPX_JPEG_BUFFER_BYTES  # fault: a smaller encoder buffer
+    cpx_lost_empty_rate: float = 0.0  # fault: the zero-length chunk never arrives
 
 
 class Gap8:
@@ -110,6 +121,7 @@ class Gap8:
             self._next_capture_ns = NEVER_NS  # polling_synch() waits for ever
         self._reset_pending = config.reset_at_ns >= 0
         self._seq = 0
+        self._cpx_carry = b""  # encoder output of a frame cut at the CPX buffer
         self._pending: deque[Write] = deque()
         self.header: bytes | None = None
 
@@ -192,27 +204,13 @@ class Gap8:
         if kbps > 0 and config.wifi_sigma > 0:
             kbps *= float(np.exp(self._rng.normal(0.0, config.wifi_sigma)))
         t = start_ns + capture.exposure_ns + READOUT_NS
-        nina_free = t  # NINA's blocking send() of the previous chunk ends here
-        writes: list[tuple[int, bytes, bool]] = []
-        offset = 0
-        for size in chunks[:-1]:
-            t = max(t, nina_free) + CHUNK_NS
-            writes.append((t, entropy[offset : offset + size], False))
-            nina_free = t + self._transfer_ns(size, kbps)
-            offset += size
-        t = max(t, nina_free) + CHUNK_NS
-        latch_ns = t
-        tick = drone.clock.gap8_tick_at(latch_ns)
-        final = entropy[offset:] + struct.pack("<Q", tick)
-        nina = (
-            [JPEG_EOI, final] if self.config.nina_order == NinaOrder.A else [final, JPEG_EOI]
-        ) + [encoded.header]
-        if nina_drops_final:
-            nina = []
-        if no_eoi and nina:
-            nina.remove(JPEG_EOI)
-        for i, data in enumerate(nina):
-            writes.append((t + (i + 1) * NINA_WRITE_NS, data, i == len(nina) - 1))
+        if config.protocol is CameraProtocol.CPX:
+            writes, latch_ns, damage = self._cpx_writes(t, encoded.header, entropy, kbps, damage)
+            tick = -1
+        else:
+            writes, latch_ns, tick = self._pulp_writes(
+                t, encoded.header, entropy, chunks, kbps, nina_drops_final, no_eoi
+            )
         state = drone.flight.state_at(mid_ns)
         ahead_m, ahead_kind = first_hit(drone.plan.world, pose.x_m, pose.y_m, pose.yaw_rad, mid_ns)
         jpeg = encoded.to_jpeg()
@@ -262,6 +260,65 @@ class Gap8:
                     dropped_footer=no_eoi and end,
                 )
             )
+
+    def _pulp_writes(
+        self,
+        t: int,
+        header: bytes,
+        entropy: bytes,
+        chunks: list[int],
+        kbps: float,
+        nina_drops_final: bool,
+        no_eoi: bool,
+    ) -> tuple[list[tuple[int, bytes, bool]], int, int]:
+        """NINA's writes of one frame, the latch time and the trailer tick."""
+        nina_free = t  # NINA's blocking send() of the previous chunk ends here
+        writes: list[tuple[int, bytes, bool]] = []
+        offset = 0
+        for size in chunks[:-1]:
+            t = max(t, nina_free) + CHUNK_NS
+            writes.append((t, entropy[offset : offset + size], False))
+            nina_free = t + self._transfer_ns(size, kbps)
+            offset += size
+        t = max(t, nina_free) + CHUNK_NS
+        latch_ns = t
+        tick = self.drone.clock.gap8_tick_at(latch_ns)
+        final = entropy[offset:] + struct.pack("<Q", tick)
+        nina = (
+            [JPEG_EOI, final] if self.config.nina_order == NinaOrder.A else [final, JPEG_EOI]
+        ) + [header]
+        if nina_drops_final:
+            nina = []
+        if no_eoi and nina:
+            nina.remove(JPEG_EOI)
+        for i, data in enumerate(nina):
+            writes.append((t + (i + 1) * NINA_WRITE_NS, data, i == len(nina) - 1))
+        return writes, latch_ns, tick
+
+    def _cpx_writes(
+        self, t: int, header: bytes, entropy: bytes, kbps: float, damage: str
+    ) -> tuple[list[tuple[int, bytes, bool]], int, str]:
+        """The streamer encodes the whole frame, then sends its CPX packets one by one (each a
+        blocking send): the writes, the time encoding ended, and the frame's damage."""
+        config = self.config
+        lost_empty = config.cpx_lost_empty_rate > 0 and (
+            self._rng.random() < config.cpx_lost_empty_rate
+        )
+        frame = cpx_frame(
+            header,
+            entropy,
+            buffer_bytes=config.cpx_buffer_bytes,
+            carry=self._cpx_carry,
+            drop_empty_chunk=lost_empty,
+        )
+        self._cpx_carry = frame.carry
+        encoded_ns = t + CHUNK_NS * max(1, -(-len(entropy) // CPX_MAX_CHUNK))
+        writes: list[tuple[int, bytes, bool]] = []
+        t = encoded_ns
+        for i, packet in enumerate(frame.packets):
+            t += NINA_WRITE_NS + self._transfer_ns(len(packet), kbps)
+            writes.append((t, packet, i == 0))
+        return writes, encoded_ns, damage or frame.damage
 
 
 def _crc32(data: bytes) -> int:

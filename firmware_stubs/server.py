@@ -84,6 +84,9 @@ class Emulator(NinaLink):
                 reset_at_ns=_at_ns(faults.gap8_reset_s),
                 wifi_kbps=faults.wifi_kbps,
                 wifi_sigma=faults.wifi_sigma,
+                protocol=config.camera_protocol,
+                cpx_buffer_bytes=faults.cpx_buffer_bytes,
+                cpx_lost_empty_rate=faults.cpx_lost_empty,
             ),
         )
         self.injected: Counter[str] = Counter()
