@@ -6,7 +6,7 @@ Emulator frames (u-turn and office-turns, GAP8 layout) as the NINA streams them,
 * ``StreamDecoder.feed`` (camera-decode thread): framing, the Huffman walk of every
   frame (``collector/camera/_jpegscan.c``) and the "does it decode" check at 1/8 scale.
   Baseline, same run:
-  the same decoder with the walk of ``check._scan_entropy_py`` (the Python reference) and
+  the same decoder with the walk of ``check.scan_entropy_py`` (the Python reference) and
   a full-size decode check (the previous recorder).
 * ``ImageMotion.shift_px`` (the online matcher, writing thread): decode, column profile and mean
   linear intensity. Baseline, same run: the same steps in float64 numpy.
@@ -27,7 +27,7 @@ import numpy as np
 
 import collector.camera.frame as camera_frame
 import collector.camera.stream as camera_stream
-from collector.camera.check import _scan_entropy_py
+from collector.camera.check import scan_entropy_py
 from collector.sync.exposure import linear_mean
 from collector.sync.image_motion import ImageMotion, profile_shift_px
 from firmware_stubs.faults import Faults
@@ -105,7 +105,7 @@ def main() -> None:
     reads = [stream[i : i + 65536] for i in range(0, len(stream), 65536)]
     ours_decode = _decode_ms(reads, camera_frame.jpeg_decodes)
     names = camera_stream.__dict__  # the decoder with the Python walk
-    walk_c, names["scan_entropy"] = names["scan_entropy"], _scan_entropy_py
+    walk_c, names["scan_entropy"] = names["scan_entropy"], scan_entropy_py
     try:
         base_decode = _decode_ms(reads, _full_size_decodes)
     finally:

@@ -34,7 +34,7 @@ from collector.session import (
     RecordConfig,
     RecordingSession,
     RecordResult,
-    _Event,
+    SessionEvent,
     collector_metadata,
 )
 from schemas import topics
@@ -115,7 +115,7 @@ def record(
     if config.path.exists():
         raise RecordingError(f"{str(config.path)!r} already exists; choose another --name or --out")
     stop = stop or threading.Event()
-    events: queue.SimpleQueue[_Event] = queue.SimpleQueue()
+    events: queue.SimpleQueue[SessionEvent] = queue.SimpleQueue()
 
     def on_event(level: str, text: str) -> None:
         events.put(LogEvent(level, text, time.time_ns()))
@@ -178,7 +178,7 @@ def _run(
     config: RecordConfig,
     radio: RadioClient,
     camera: CameraClient,
-    events: queue.SimpleQueue[_Event],
+    events: queue.SimpleQueue[SessionEvent],
     matcher: OnlineMatcher | None,
     stop: threading.Event,
     console: Console | None,

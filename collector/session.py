@@ -111,7 +111,7 @@ class LogEvent:
     host_ns: int
 
 
-_Event = RadioSample | DecodedFrame | LogEvent | SentSetpoint
+SessionEvent = RadioSample | DecodedFrame | LogEvent | SentSetpoint
 
 
 class RecordingSession:
@@ -160,7 +160,7 @@ class RecordingSession:
                 load_schema(PILOT_SETPOINT_FILE),
             )
 
-    def handle(self, event: _Event) -> None:
+    def handle(self, event: SessionEvent) -> None:
         if isinstance(event, RadioSample):
             self._sample(event)
         elif isinstance(event, DecodedFrame):

@@ -26,7 +26,7 @@ BAD_HEADER_BYTES = 306  # a restarted NINA stores the first packet it gets as th
 
 
 @dataclass(slots=True)
-class _Client:
+class NinaClient:
     sock: socket.socket
     backlog: bytearray = field(default_factory=bytearray)
     seen_header: bool = False
@@ -42,7 +42,7 @@ class NinaLink:
     config: EmulatorConfig
     truth: Truth
     injected: Counter[str]
-    _client: _Client | None
+    _client: NinaClient | None
     _listener: socket.socket
     _selector: selectors.BaseSelector
     _hang_left: int
@@ -65,7 +65,7 @@ class NinaLink:
         self._client_arrived()
         sock.setblocking(False)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-        self._client = _Client(sock)
+        self._client = NinaClient(sock)
         if self._hang_left > 0:  # a leaked NINA connection slot: accepted, then nothing
             self._hang_left -= 1
             self._client.hung = True
@@ -102,7 +102,7 @@ class NinaLink:
             return
         self._flush(client)
 
-    def _flush(self, client: _Client) -> bool:
+    def _flush(self, client: NinaClient) -> bool:
         while client.backlog:
             try:
                 sent = client.sock.send(client.backlog)

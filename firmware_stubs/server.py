@@ -29,7 +29,7 @@ from collections.abc import Callable
 from firmware_stubs.config import EmulatorConfig
 from firmware_stubs.errors import EmulatorError
 from firmware_stubs.gap8 import Gap8, Gap8Config
-from firmware_stubs.nina import NinaLink, _Client
+from firmware_stubs.nina import NinaClient, NinaLink
 from firmware_stubs.stm32 import LogPacket, Stm32, Stm32Config
 from firmware_stubs.truth import Truth, write_flight_truth, write_truth
 from firmware_stubs.world.drone import Drone
@@ -111,7 +111,7 @@ class Emulator(NinaLink):
         self._udp = self._bind_udp(config.radio_port)
         self._listener = self._bind_tcp(config.camera_port)
         self._camera_port = self._listener.getsockname()[1]
-        self._client: _Client | None = None
+        self._client: NinaClient | None = None
         self._dropped_at_ns = -(1 << 62)  # simulated time the last TCP client went
         self._selector.register(self._udp, selectors.EVENT_READ, "udp")
         self._selector.register(self._listener, selectors.EVENT_READ, "listen")

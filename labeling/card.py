@@ -38,7 +38,7 @@ from labeling.dataset_schema import (
     STATES_DIR,
 )
 from labeling.errors import DatasetError
-from labeling.histogram import _plot_histogram
+from labeling.histogram import plot_histogram
 from labeling.manifest import FORMAT as MANIFEST_FORMAT
 
 # the top-level data_card.md, shipped inside the package through the link labeling/data_card.md
@@ -221,7 +221,7 @@ def write_card_and_manifest(
     )
     counts = split_bin_counts(rows)
     split_table, shares = _split_table(rows, acq_split)
-    _plot_histogram(rows, test_baselines, root / HISTOGRAM_FILE)
+    plot_histogram(rows, test_baselines, root / HISTOGRAM_FILE)
     balance = outcome.plan.balance
     files = content_files(root, outcome.files)
     config = outcome.config

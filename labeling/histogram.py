@@ -46,7 +46,7 @@ def _text(
     cv2.putText(image, text, (x, org[1]), _FONT, scale, _INK, 1, cv2.LINE_AA)
 
 
-def _plot_histogram(rows: pd.DataFrame, test: Baselines, path: Path) -> None:
+def plot_histogram(rows: pd.DataFrame, test: Baselines, path: Path) -> None:
     """The originals' yaw-rate histogram per split (steps), axes, legend and the test split's
     trivial baselines, as a PNG."""
     originals = rows.loc[~rows["augmented"]]

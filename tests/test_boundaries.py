@@ -86,3 +86,43 @@ def test_a_violation_fails(tmp_path: Path, module: str, line: str, contract: str
     assert result.returncode != 0
     assert contract in result.stdout
     assert "BROKEN" in result.stdout
+
+
+# ---------------------------------------------------------------------------- conventions
+SOURCES = (*PACKAGES, "tests", "benchmarks")
+
+
+def _python_files(roots: tuple[str, ...]) -> list[Path]:
+    return sorted(p for root in roots for p in (ROOT / root).rglob("*.py"))
+
+
+def _private_imports(source: str) -> list[str]:
+    """``module.name`` of every private name imported from another module (``from m import _x``);
+    a private *module* (``from package import _module``) is its package's internal, allowed."""
+    found = []
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.ImportFrom) and node.module and not node.level:
+            folder = ROOT.joinpath(*node.module.split("."))
+            for alias in node.names:
+                name = alias.name
+                private = name.startswith("_") and not name.startswith("__")
+                if private and not any(folder.glob(f"{name}.*")):
+                    found.append(f"{node.module}.{name}")
+    return found
+
+
+def test_no_private_name_is_imported_across_modules() -> None:
+    found = {
+        str(path.relative_to(ROOT)): names
+        for path in _python_files(SOURCES)
+        if (names := _private_imports(path.read_text()))
+    }
+    assert not found, f"make these public in the module that owns them: {found}"
+
+
+def test_the_private_import_check_catches_one() -> None:
+    assert _private_imports("from labeling.recordings.load import _x, y\n") == [
+        "labeling.recordings.load._x"
+    ]
+    assert _private_imports("from collector.camera import _jpegscan\n") == []  # a module
+    assert _private_imports("from collector import __version__\n") == []

@@ -1,5 +1,5 @@
 """Pure. Does a baseline grayscale JPEG's entropy data hold exactly the blocks its header
-declares? A Huffman walk (in C; ``_scan_entropy_py`` is its Python reference), no IDCT."""
+declares? A Huffman walk (in C; ``scan_entropy_py`` is its Python reference), no IDCT."""
 
 from __future__ import annotations
 
@@ -122,7 +122,7 @@ def scan_entropy(header: bytes, entropy: bytes) -> ScanResult:
     return _WALK_RESULTS[_jpegscan.walk(tables.dc, tables.ac, tables.blocks, entropy)]
 
 
-def _scan_entropy_py(header: bytes, entropy: bytes) -> ScanResult:
+def scan_entropy_py(header: bytes, entropy: bytes) -> ScanResult:
     """:func:`scan_entropy` in Python: the reference the C walk is tested against."""
     tables = _tables_or_none(header)
     if tables is None:

@@ -121,10 +121,10 @@ def jpeg_decodes(jpeg: bytes, width: int, height: int) -> bool:
     return image is not None and image.shape[:2] == (-(-height // 8), -(-width // 8))
 
 
-_NEED_MORE = -1
+HEADER_NEED_MORE = -1
 
 
-_INVALID = -2
+HEADER_INVALID = -2
 
 
 def parse_header(buf: bytes | bytearray, start: int) -> tuple[int, JpegHeader | None]:
@@ -139,22 +139,22 @@ def parse_header(buf: bytes | bytearray, start: int) -> tuple[int, JpegHeader | 
     try:
         for marker, offset, end in iter_segments(buf, start):
             if marker not in _HEADER_MARKERS or end - offset < 4:
-                return _INVALID, None
+                return HEADER_INVALID, None
             if end - start > MAX_HEADER_BYTES:
-                return _INVALID, None
+                return HEADER_INVALID, None
             if marker in SOF_MARKERS:
                 if end > len(buf):
-                    return _NEED_MORE, None
+                    return HEADER_NEED_MORE, None
                 if end - offset < 10:
-                    return _INVALID, None
+                    return HEADER_INVALID, None
                 size = sof_dimensions(buf, offset)
             if marker == SOS:  # the entropy data follows
                 if end > len(buf):
-                    return _NEED_MORE, None
+                    return HEADER_NEED_MORE, None
                 if size is None:
-                    return _INVALID, None
+                    return HEADER_INVALID, None
                 return end, JpegHeader(bytes(buf[start:end]), size[0], size[1])
             pos = end
     except ValueError:  # no marker where one must be
-        return _INVALID, None
-    return (_NEED_MORE, None) if pos - start < MAX_HEADER_BYTES else (_INVALID, None)
+        return HEADER_INVALID, None
+    return (HEADER_NEED_MORE, None) if pos - start < MAX_HEADER_BYTES else (HEADER_INVALID, None)

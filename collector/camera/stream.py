@@ -44,7 +44,7 @@ from dataclasses import dataclass, field
 
 from collector.camera.check import ScanResult, scan_entropy
 from collector.camera.frame import (
-    _NEED_MORE,
+    HEADER_NEED_MORE,
     MAX_BODY_BYTES,
     DecodedFrame,
     DecoderCounters,
@@ -127,7 +127,7 @@ class StreamDecoder:
                 self._scan = max(self._body_start, len(self._buf) - 1)
                 break
             end, header = parse_header(self._buf, soi)
-            if end == _NEED_MORE:
+            if end == HEADER_NEED_MORE:
                 self._scan = soi
                 break
             if header is None:

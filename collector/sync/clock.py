@@ -288,8 +288,8 @@ def truncated_normal_mean(lo: F64, hi: F64, mu: F64, sigma: float) -> F64:
     s = max(sigma, 1.0)
     a = (lo - mu) / s
     b = (hi - mu) / s
-    za = _norm_cdf(a)
-    zb = _norm_cdf(b)
+    za = norm_cdf(a)
+    zb = norm_cdf(b)
     mass = zb - za
     pa = np.exp(-0.5 * a * a) / math.sqrt(2 * math.pi)
     pb = np.exp(-0.5 * b * b) / math.sqrt(2 * math.pi)
@@ -301,7 +301,7 @@ def truncated_normal_mean(lo: F64, hi: F64, mu: F64, sigma: float) -> F64:
     return np.clip(mean, lo, hi)
 
 
-def _norm_cdf(z: F64) -> F64:
+def norm_cdf(z: F64) -> F64:
     """Φ(z) via Abramowitz & Stegun 7.1.26 (|error| < 1.5e-7), vectorised."""
     x = np.abs(z) / math.sqrt(2.0)
     t = 1.0 / (1.0 + 0.3275911 * x)

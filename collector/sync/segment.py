@@ -15,9 +15,9 @@ from numpy.typing import NDArray
 
 from collector.sync.clock import (
     ClockLine,
-    _norm_cdf,
     envelope_line,
     fit_plausible_line,
+    norm_cdf,
     placement_stats,
     refine_schedule,
     truncated_normal_mean,
@@ -76,7 +76,7 @@ def _place_mixture(lo: F64, hi: F64, mu: F64, sigma: float, late_fraction: float
         return _place(lo, hi, mu, sigma)
     s = max(sigma, 1.0)
     width = np.maximum(hi - lo, 1.0)
-    mass = _norm_cdf((hi - mu) / s) - _norm_cdf((lo - mu) / s)
+    mass = norm_cdf((hi - mu) / s) - norm_cdf((lo - mu) / s)
     like_jitter = (1.0 - late_fraction) * mass / width
     like_late = np.where(mu >= lo, late_fraction / LATE_SPAN_NS, 0.0)
     with np.errstate(divide="ignore", invalid="ignore"):

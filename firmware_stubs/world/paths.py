@@ -108,7 +108,7 @@ def u_centreline(straight_m: float, turn_radius_m: float) -> FloatArray:
     return np.concatenate([[[0.0, 0.0]], turn, [[0.0, 2 * turn_radius_m]]])
 
 
-def _round_corners(points: FloatArray, radius_m: float) -> FloatArray:
+def round_corners(points: FloatArray, radius_m: float) -> FloatArray:
     """Replace each interior corner of a polyline by a circular arc of ``radius_m``."""
     out = [points[0]]
     for i in range(1, len(points) - 1):

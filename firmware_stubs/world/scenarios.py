@@ -17,11 +17,11 @@ import numpy as np
 
 from firmware_stubs.errors import EmulatorError
 from firmware_stubs.world.paths import (
-    _round_corners,
     arc_lengths,
     corridor_walls,
     point_at,
     resample,
+    round_corners,
     simplify,
     u_centreline,
 )
@@ -273,7 +273,7 @@ def _build_turns(spec: ScenarioSpec, rng: np.random.Generator) -> FloorPlan:
         if i < len(turns):
             heading += turns[i]
     coarse = np.array(pts)
-    centreline = _round_corners(coarse, radius_m=width * 0.6)
+    centreline = round_corners(coarse, radius_m=width * 0.6)
     parts = []
     people: tuple[Pedestrian, ...] = ()
     total = float(arc_lengths(centreline)[-1])

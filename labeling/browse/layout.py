@@ -38,7 +38,7 @@ _HOTKEYS: tuple[tuple[str, HotkeyKey, str], ...] = (
 )
 
 
-def _blank_image() -> NDArray[np.uint8]:
+def blank_image() -> NDArray[np.uint8]:
     return np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH, 3), dtype=np.uint8)
 
 
@@ -87,7 +87,7 @@ class BrowseLayout:
             }
             self._sequence = gui.add_dropdown("sequence", (NO_SEQUENCE,))
             self._sequence_info = gui.add_markdown("")
-        self._image = gui.add_image(_blank_image(), label="camera", format="jpeg")
+        self._image = gui.add_image(blank_image(), label="camera", format="jpeg")
         self._info = gui.add_markdown("")
         self._slider = gui.add_slider("frame", min=0, max=1, step=1, initial_value=0)
         self._prev = gui.add_button("◀ prev (A)", hint="previous frame")
@@ -148,7 +148,7 @@ class BrowseLayout:
             thickness=2.0,
             thickness_units="screen",
             color=(20, 20, 20),
-            image=_blank_image(),
+            image=blank_image(),
             format="jpeg",
             cast_shadow=False,
             receive_shadow=False,

@@ -19,7 +19,7 @@ from labeling.browse.layout import (
     NO_SEQUENCE,
     PATH_COLOR,
     BrowseLayout,
-    _blank_image,
+    blank_image,
 )
 from labeling.browse.overrides import read_overrides, write_overrides
 from labeling.browse.sources import SequenceSource
@@ -52,7 +52,7 @@ def display_image(jpeg: bytes) -> NDArray[np.uint8]:
     try:
         gray = decode_gray(jpeg)
     except ValueError:
-        return _blank_image()
+        return blank_image()
     return np.repeat(gray[..., None], 3, axis=2)
 
 

@@ -14,7 +14,7 @@ from mcap.exceptions import McapError
 
 from formats.mcap_chunks import iter_channel_messages
 from labeling.errors import DatasetError
-from labeling.recordings.load import _channel_ids, _open_reader
+from labeling.recordings.load import channel_ids, open_reader
 from schemas import topics
 
 
@@ -36,8 +36,8 @@ def iter_jpegs(path: Path, host_receive_ns: Mapping[int, int]) -> Iterator[tuple
     skipped without decoding its protobuf. Only chunks holding images are read.
     """
     with path.open("rb") as stream:
-        _, summary = _open_reader(stream, path)
-        ids = _channel_ids(summary, [topics.CAMERA_IMAGE])
+        _, summary = open_reader(stream, path)
+        ids = channel_ids(summary, [topics.CAMERA_IMAGE])
         try:
             for _, sequence, _, data in iter_channel_messages(stream, summary.chunk_indexes, ids):
                 if sequence in host_receive_ns:
@@ -62,7 +62,7 @@ class JpegReader:
             zip(frames["frame_seq"].tolist(), frames["host_receive_ns"].tolist(), strict=True)
         )
         self._stream = path.open("rb")
-        self._reader, _ = _open_reader(self._stream, path)
+        self._reader, _ = open_reader(self._stream, path)
 
     def get(self, frame_seq: int) -> bytes:
         """The JPEG of one frame, as received."""

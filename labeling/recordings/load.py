@@ -30,7 +30,7 @@ from numpy.typing import NDArray
 
 from formats.mcap_chunks import iter_channel_messages
 from labeling.errors import DatasetError
-from labeling.recordings.states import _JSON, _block_table_arrow, _merge_blocks, _state_table
+from labeling.recordings.states import JSON_DECODER, block_table_arrow, merge_blocks, state_table
 from schemas import topics
 from schemas.acquisition import Characteristics
 from schemas.errors import ConfigError
@@ -126,7 +126,7 @@ def load_recordings(path: Path) -> list[Acquisition]:
     return [load_acquisition(p) for p in find_recordings(path)]
 
 
-def _open_reader(stream: IO[bytes], path: Path) -> tuple[McapReader, Summary]:
+def open_reader(stream: IO[bytes], path: Path) -> tuple[McapReader, Summary]:
     """A seeking reader and the file's summary; our errors for foreign or broken files."""
     try:
         reader = make_reader(stream)
@@ -200,7 +200,7 @@ def load_acquisition(path: Path, *, with_states: bool = False) -> Acquisition:
     Only the chunks holding those channels are read (never the image chunks the recorder
     writes apart, see :mod:`formats.mcap_chunks`)."""
     with path.open("rb") as stream:
-        reader, summary = _open_reader(stream, path)
+        reader, summary = open_reader(stream, path)
         check_channels(summary, path)
         metadata = _metadata(reader, path)
         wanted = [topics.CAMERA_FRAME, topics.SYNC_MATCH]
@@ -208,14 +208,14 @@ def load_acquisition(path: Path, *, with_states: bool = False) -> Acquisition:
             wanted += _block_topics(summary)
         raw = _read_raw_topics(stream, summary, wanted, path)
     table_topics = [topics.CAMERA_FRAME, topics.SYNC_MATCH]
-    docs = _decode_topics({t: raw[t] for t in table_topics if t in raw}, path)
+    docs = decode_topics({t: raw[t] for t in table_topics if t in raw}, path)
     try:
         camera = {int(doc["seq"]): doc for doc in docs.get(topics.CAMERA_FRAME, [])}
         matches = {int(doc["frame_seq"]): doc for doc in docs.get(topics.SYNC_MATCH, [])}
         frames = frame_table(camera, matches)
     except (KeyError, TypeError, ValueError) as err:
         raise _damaged(path, err) from err
-    states = _states(raw, _block_topics(summary), path) if with_states else None
+    states = states_from_messages(raw, _block_topics(summary), path) if with_states else None
     try:
         characteristics = Characteristics.from_metadata(metadata.get(topics.META_ACQUISITION, {}))
     except ConfigError as err:
@@ -238,7 +238,7 @@ def _damaged(path: Path, err: BaseException) -> DatasetError:
     )
 
 
-def _channel_ids(summary: Summary, wanted: list[str]) -> dict[int, str]:
+def channel_ids(summary: Summary, wanted: list[str]) -> dict[int, str]:
     return {c.id: c.topic for c in summary.channels.values() if c.topic in wanted}
 
 
@@ -246,7 +246,7 @@ def _read_raw_topics(
     stream: IO[bytes], summary: Summary, wanted: list[str], path: Path
 ) -> dict[str, list[bytes]]:
     """The raw payloads of the ``wanted`` topics' messages, per topic in file order."""
-    ids = _channel_ids(summary, wanted)
+    ids = channel_ids(summary, wanted)
     raw: dict[int, list[bytes]] = {channel_id: [] for channel_id in ids}
     try:
         for channel_id, _seq, _t, data in iter_channel_messages(stream, summary.chunk_indexes, ids):
@@ -256,7 +256,7 @@ def _read_raw_topics(
     return {ids[channel_id]: datas for channel_id, datas in raw.items()}
 
 
-def _decode_topics(raw: Mapping[str, list[bytes]], path: Path) -> dict[str, list[dict[str, Any]]]:
+def decode_topics(raw: Mapping[str, list[bytes]], path: Path) -> dict[str, list[dict[str, Any]]]:
     """JSON messages decoded, one decode per topic (the messages joined into one JSON array)."""
     decoded: dict[str, list[dict[str, Any]]] = {}
     try:
@@ -277,12 +277,12 @@ def _read_json_topics(
     stream: IO[bytes], summary: Summary, wanted: list[str], path: Path
 ) -> dict[str, list[dict[str, Any]]]:
     """The JSON messages of ``wanted`` topics, decoded, per topic in file order."""
-    return _decode_topics(_read_raw_topics(stream, summary, wanted, path), path)
+    return decode_topics(_read_raw_topics(stream, summary, wanted, path), path)
 
 
 def _decode_json_array(blob: bytes) -> Any:
     try:
-        return _JSON.decode(blob)
+        return JSON_DECODER.decode(blob)
     except msgspec.DecodeError:  # msgspec refuses NaN/Infinity, which Python's json writes
         return json.loads(blob)
 
@@ -348,27 +348,29 @@ def load_state_log(path: Path) -> pd.DataFrame:
     (``range.front``, ``ctrltarget.yaw``, ``stateEstimate.x``...). Empty when there is no block.
     """
     with path.open("rb") as stream:
-        _, summary = _open_reader(stream, path)
+        _, summary = open_reader(stream, path)
         block_topics = _block_topics(summary)
         raw = _read_raw_topics(stream, summary, block_topics, path)
-    return _states(raw, block_topics, path)
+    return states_from_messages(raw, block_topics, path)
 
 
-def _states(raw: Mapping[str, list[bytes]], block_topics: list[str], path: Path) -> pd.DataFrame:
+def states_from_messages(
+    raw: Mapping[str, list[bytes]], block_topics: list[str], path: Path
+) -> pd.DataFrame:
     """:func:`load_state_log`'s table from the blocks' raw messages: parsed by Arrow's JSON
     reader straight into columns when every block is regular (the recorder's output), else
     (or when Arrow refuses a message) decoded message by message, to the same table."""
     tables: dict[str, dict[str, NDArray[Any]]] = {}
     for topic in block_topics:
         if raw.get(topic):
-            table = _block_table_arrow(raw[topic])
+            table = block_table_arrow(raw[topic])
             if table is None:
                 break
             tables[topic] = table
     else:
-        return _merge_blocks({t: pd.DataFrame(columns) for t, columns in tables.items()})
-    docs = _decode_topics({t: raw[t] for t in block_topics if t in raw}, path)
+        return merge_blocks({t: pd.DataFrame(columns) for t, columns in tables.items()})
+    docs = decode_topics({t: raw[t] for t in block_topics if t in raw}, path)
     try:
-        return _state_table(docs, block_topics)
+        return state_table(docs, block_topics)
     except (KeyError, TypeError, ValueError) as err:
         raise _damaged(path, err) from err

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from schemas import topics
 from schemas.json_time import NS_PER_S
 
-_JSON = msgspec.json.Decoder()  # what json.loads returns, ~2x faster on the log blocks
+JSON_DECODER = msgspec.json.Decoder()  # what json.loads returns, ~2x faster on the log blocks
 
 
 _ROW_KEYS = ("tick", "epoch", "host_receive_ns")
@@ -43,13 +43,13 @@ def _arrow_type(value: Any) -> pa.DataType | None:
     return None
 
 
-def _block_table_arrow(datas: list[bytes]) -> dict[str, NDArray[Any]] | None:
+def block_table_arrow(datas: list[bytes]) -> dict[str, NDArray[Any]] | None:
     """One block's messages as :func:`_block_columns`' columns, parsed by Arrow against the
     schema of the first message (int -> int64, float -> float64, bool): None when a message
     does not fit it (another type, a missing or extra field, NaN, a newline in a message), and
     the caller decodes message by message instead, so the table is the same either way."""
     try:
-        first = _JSON.decode(datas[0])
+        first = JSON_DECODER.decode(datas[0])
     except msgspec.DecodeError:
         return None
     if not isinstance(first, dict):
@@ -105,12 +105,12 @@ def _block_table_arrow(datas: list[bytes]) -> dict[str, NDArray[Any]] | None:
     }
 
 
-def _state_table(docs: Mapping[str, list[dict[str, Any]]], block_topics: list[str]) -> pd.DataFrame:
+def state_table(docs: Mapping[str, list[dict[str, Any]]], block_topics: list[str]) -> pd.DataFrame:
     blocks = {t: pd.DataFrame(_block_columns(docs[t])) for t in block_topics if docs.get(t)}
-    return _merge_blocks(blocks)
+    return merge_blocks(blocks)
 
 
-def _merge_blocks(blocks: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
+def merge_blocks(blocks: Mapping[str, pd.DataFrame]) -> pd.DataFrame:
     """The base block's rows (``range``) with each other block's nearest sample merged in."""
     if not blocks:
         return pd.DataFrame(columns=list(_ROW_KEYS))
@@ -151,7 +151,7 @@ def _base_and_others(blocks: Mapping[str, _Columns]) -> list[_Columns]:
 
 
 def _merge_nearest(blocks: list[_Columns]) -> pd.DataFrame | None:
-    """What :func:`_merge_blocks` does with pandas (each table sorted on the receive time, then
+    """What :func:`merge_blocks` does with pandas (each table sorted on the receive time, then
     ``pd.merge_asof(base, other, on=host_receive_ns, direction="nearest")`` per other block,
     without their tick and epoch), on numpy columns and built into one table: each base row
     takes the other block's nearest row, the earlier one on a tie (the last of equal keys

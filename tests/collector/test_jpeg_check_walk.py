@@ -20,9 +20,9 @@ from collector.camera import _jpegscan
 from collector.camera.check import (
     HuffmanTables,
     ScanResult,
-    _scan_entropy_py,
     parse_tables,
     scan_entropy,
+    scan_entropy_py,
     walk_py,
 )
 from firmware_stubs.faults import Faults
@@ -35,7 +35,7 @@ PROPERTY = property_settings(300)  # derandomized unless DRONET_FUZZ_EXAMPLES is
 
 
 def _both(header: bytes, entropy: bytes) -> ScanResult:
-    c, py = scan_entropy(header, entropy), _scan_entropy_py(header, entropy)
+    c, py = scan_entropy(header, entropy), scan_entropy_py(header, entropy)
     assert c is py, f"C walk says {c}, Python walk says {py} ({len(entropy)} B)"
     return c
 

@@ -49,7 +49,7 @@ FLIGHT_S = 20  # the issue's figure: 20 s at time-scale 1
 BLOCK_KEY = {spec.name: spec.variables[0] for spec in LOG_BLOCKS}
 
 
-def _messages(path: Path) -> dict[str, list[tuple[int, bytes]]]:
+def read_messages(path: Path) -> dict[str, list[tuple[int, bytes]]]:
     """(log_time, data) per topic, read with every CRC validated (chunks and data section)."""
     found: dict[str, list[tuple[int, bytes]]] = {}
     with path.open("rb") as stream:
@@ -60,13 +60,13 @@ def _messages(path: Path) -> dict[str, list[tuple[int, bytes]]]:
     return found
 
 
-def _image_keys(messages: dict[str, list[tuple[int, bytes]]]) -> Counter[int]:
+def image_keys(messages: dict[str, list[tuple[int, bytes]]]) -> Counter[int]:
     return Counter(
         zlib.crc32(CompressedImage.FromString(d).data) for _t, d in messages[topics.CAMERA_IMAGE]
     )
 
 
-def _sample_keys(
+def sample_keys(
     messages: dict[str, list[tuple[int, bytes]]], block: str
 ) -> Counter[tuple[int, float]]:
     group, name = BLOCK_KEY[block].split(".")
@@ -77,7 +77,7 @@ def _sample_keys(
     return keys
 
 
-def _truth_sample_keys(samples: pd.DataFrame, block: str) -> Counter[tuple[int, float]]:
+def truth_sample_keys(samples: pd.DataFrame, block: str) -> Counter[tuple[int, float]]:
     column = BLOCK_KEY[block]
     rows = samples[samples[column].notna()]
     ticks = rows["tick"].to_numpy(np.int64) % LOG_TICK_MODULUS
@@ -86,7 +86,7 @@ def _truth_sample_keys(samples: pd.DataFrame, block: str) -> Counter[tuple[int, 
     )
 
 
-def _coverage(truth: Counter[K], got: Counter[K]) -> float:
+def coverage(truth: Counter[K], got: Counter[K]) -> float:
     total = sum(truth.values())
     return sum((truth & got).values()) / total if total else 0.0
 
@@ -115,20 +115,20 @@ def test_the_file_holds_99_percent_of_what_the_emulator_sent(
     path, emulator, summary = flight
     assert path.exists() and not path.with_name("flight.mcap.part").exists()
     assert "wrote" in summary
-    messages = _messages(path)
+    messages = read_messages(path)
     frames = pd.read_parquet(emulator.truth / "frames.parquet")
     assert len(frames) >= (FLIGHT_S - 2) * 10
     truth_images = Counter(frames["jpeg_crc32"].astype(np.int64).tolist())
-    images = _image_keys(messages)
-    assert _coverage(truth_images, images) >= 0.99, (
+    images = image_keys(messages)
+    assert coverage(truth_images, images) >= 0.99, (
         len(frames),
         len(messages[topics.CAMERA_IMAGE]),
     )
     samples = pd.read_parquet(emulator.truth / "samples.parquet")
     for spec in LOG_BLOCKS:
-        truth = _truth_sample_keys(samples, spec.name)
+        truth = truth_sample_keys(samples, spec.name)
         assert sum(truth.values()) >= (FLIGHT_S - 2) * 1000 // spec.period_ms, spec.name
-        assert _coverage(truth, _sample_keys(messages, spec.name)) >= 0.99, spec.name
+        assert coverage(truth, sample_keys(messages, spec.name)) >= 0.99, spec.name
 
 
 @pytest.mark.slow
@@ -136,7 +136,7 @@ def test_every_image_decodes_and_names_are_the_contract_s(
     flight: tuple[Path, Emulator, str],
 ) -> None:
     path, _emulator, _summary = flight
-    for _t, data in _messages(path)[topics.CAMERA_IMAGE]:
+    for _t, data in read_messages(path)[topics.CAMERA_IMAGE]:
         image = cv2.imdecode(
             np.frombuffer(CompressedImage.FromString(data).data, np.uint8), cv2.IMREAD_UNCHANGED
         )
@@ -172,7 +172,7 @@ def test_a_second_independent_reader_agrees(
 ) -> None:
     path, _emulator, _summary = flight
     doc = read_with_node(node_reader, path)
-    python_counts = {topic: len(msgs) for topic, msgs in _messages(path).items()}
+    python_counts = {topic: len(msgs) for topic, msgs in read_messages(path).items()}
     assert doc["streamed"] == python_counts
     assert doc["viaIndex"] == python_counts
     channels = {
@@ -202,7 +202,7 @@ def test_inspect_of_a_clean_flight_shows_no_anomaly(flight: tuple[Path, Emulator
     found = inspect_json(path)
     assert found["anomalies"] == {}, found["anomalies"]
     assert found["stream_end"].get("camera frame: truncated", 0) <= 1, found["stream_end"]
-    camera = [json.loads(d) for _t, d in _messages(path)[topics.CAMERA_FRAME]]
+    camera = [json.loads(d) for _t, d in read_messages(path)[topics.CAMERA_FRAME]]
     assert all(f["status"] == "ok" for f in camera[:-1])  # at most the last one was cut
 
 
@@ -234,7 +234,7 @@ def test_kill_9_then_recover_keeps_everything_older_than_2_s(
         check=False,
     )
     assert proc.returncode == 3, proc.stdout + proc.stderr  # the unfinished chunk is lost
-    messages = _messages(out)
+    messages = read_messages(out)
     counts = {topic: len(found) for topic, found in messages.items()}
     assert_foxglove_reads_everything(read_as_foxglove(node_reader, out), counts)
     # The emulator's clock started before its ready line: a truth time older than
@@ -244,13 +244,13 @@ def test_kill_9_then_recover_keeps_everything_older_than_2_s(
     frames = pd.read_parquet(emulator.truth / "frames.parquet")
     old = frames[frames["latch_ns"] < horizon_ns]
     assert len(old) >= 5, (seed, kill_after_s)  # not vacuous
-    missing = Counter(old["jpeg_crc32"].astype(np.int64).tolist()) - _image_keys(messages)
+    missing = Counter(old["jpeg_crc32"].astype(np.int64).tolist()) - image_keys(messages)
     assert not missing, (seed, kill_after_s, len(old))
     samples = pd.read_parquet(emulator.truth / "samples.parquet")
     old_samples = samples[samples["true_ns"] < horizon_ns]
     for spec in LOG_BLOCKS:
-        truth = _truth_sample_keys(old_samples, spec.name)
-        assert _coverage(truth, _sample_keys(messages, spec.name)) == 1.0, (seed, spec.name)
+        truth = truth_sample_keys(old_samples, spec.name)
+        assert coverage(truth, sample_keys(messages, spec.name)) == 1.0, (seed, spec.name)
 
 
 @pytest.mark.slow
@@ -265,7 +265,7 @@ def test_sigterm_finishes_the_file_cleanly(tmp_path: Path) -> None:
         assert emulator.stop() == 0, emulator.log_tail()
     assert recorder.returncode == 0, err
     path = tmp_path / "sessions" / "term.mcap"
-    assert len(_messages(path)[topics.CAMERA_IMAGE]) > 5
+    assert len(read_messages(path)[topics.CAMERA_IMAGE]) > 5
     report_out = tmp_path / "again.mcap"
     assert not recover_file(path, report_out).lost_anything  # complete: nothing to salvage
     assert io.BytesIO(path.read_bytes()).read(8) == b"\x89MCAP0\r\n"
@@ -299,18 +299,18 @@ def test_faults_order_b_wrap_reboot_drops_merges_reconnect(tmp_path: Path) -> No
         _out, err = land(emulator, recorder)
     assert recorder.returncode == 0, err
     path = tmp_path / "sessions" / "faults.mcap"
-    messages = _messages(path)
+    messages = read_messages(path)
     frames = pd.read_parquet(emulator.truth / "frames.parquet")
     truth_images = Counter(frames["jpeg_crc32"].astype(np.int64).tolist())
-    images = _image_keys(messages)
+    images = image_keys(messages)
     assert not images - truth_images  # every image written is one the GAP8 encoded
     camera = [json.loads(d) for _t, d in messages[topics.CAMERA_FRAME]]
     assert {f["nina_order"] for f in camera} == {"B"}
     # a merged frame (the victim of a dropped 4-B final chunk) is flagged, never an image
     bad = [f for f in camera if f["status"] != "ok"]
     assert {f["status"] for f in bad} <= {"undecodable", "truncated"}  # truncated: the TCP drop
-    assert _coverage(Counter(frames["tick"].tolist()), Counter(f["tick"] for f in camera)) >= 0.99
-    assert _coverage(truth_images, images) >= 0.99 * (1 - len(bad) / len(frames))
+    assert coverage(Counter(frames["tick"].tolist()), Counter(f["tick"] for f in camera)) >= 0.99
+    assert coverage(truth_images, images) >= 0.99 * (1 - len(bad) / len(frames))
     with path.open("rb") as stream:
         stats = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}["recording_stats"]
     assert int(stats["gaps"]) > 0 and int(stats["order_b"]) == len(camera)
@@ -327,8 +327,6 @@ def test_faults_order_b_wrap_reboot_drops_merges_reconnect(tmp_path: Path) -> No
     assert all(s["tick"] % LOG_TICK_MODULUS == s["tick_raw"] for s in samples)
     truth = pd.read_parquet(emulator.truth / "samples.parquet")
     truth_range = truth[truth["range.front"].notna()]
-    assert (
-        _coverage(_truth_sample_keys(truth_range, "range"), _sample_keys(messages, "range")) >= 0.98
-    )
+    assert coverage(truth_sample_keys(truth_range, "range"), sample_keys(messages, "range")) >= 0.98
     logs = [Log.FromString(d).message for _t, d in messages[topics.COLLECTOR_LOG]]
     assert any(m.startswith("epoch: STM32") for m in logs), logs

@@ -43,11 +43,11 @@ from tests.collector.conftest import (
 )
 from tests.collector.test_record_emulated import (
     BLOCK_KEY,
-    _coverage,
-    _image_keys,
-    _messages,
-    _sample_keys,
-    _truth_sample_keys,
+    coverage,
+    image_keys,
+    read_messages,
+    sample_keys,
+    truth_sample_keys,
 )
 
 KILLS = 10  # real SIGKILLs per run, on LANES emulators at once
@@ -66,7 +66,7 @@ def _stop_all(*procs: subprocess.Popen[str]) -> None:
 
 
 def _keys_of(rows: pd.DataFrame, block: str) -> list[tuple[int, float]]:
-    """The (raw tick, value) key of every truth row, in row order (as _truth_sample_keys)."""
+    """The (raw tick, value) key of every truth row, in row order (as truth_sample_keys)."""
     ticks = rows["tick"].to_numpy(np.int64) % LOG_TICK_MODULUS
     values = np.round(rows[BLOCK_KEY[block]].to_numpy(float), 3)
     return list(zip(ticks.tolist(), values.tolist(), strict=True))
@@ -86,8 +86,8 @@ def _lost_old_frames(
     frames: pd.DataFrame, recovered: Path, killed_wall_ns: int, emulator: Emulator
 ) -> tuple[int, int, int]:
     """(frames sent to this recorder > 2 s before the kill, of which missing, samples missing)."""
-    messages = _messages(recovered)
-    images = _image_keys(messages)
+    messages = read_messages(recovered)
+    images = image_keys(messages)
     horizon_ns = killed_wall_ns - emulator.started_wall_ns - LOSS_BOUND_NS - SLACK_NS
     crcs = frames["jpeg_crc32"].astype(np.int64)
     mine = frames[crcs.isin(list(images))]
@@ -141,9 +141,9 @@ def _check_kill(
     assert sent_old >= MIN_OLD_FRAMES, (i, sent_old)  # not vacuous
     assert missing == 0, (i, sent_old, missing)
     horizon_ns = killed_ns - emulator.started_wall_ns - LOSS_BOUND_NS - SLACK_NS
-    messages = _messages(out)
+    messages = read_messages(out)
     for spec in LOG_BLOCKS:
-        got = _sample_keys(messages, spec.name)
+        got = sample_keys(messages, spec.name)
         rows_of_block = samples[samples[BLOCK_KEY[spec.name]].notna()]
         keys = _keys_of(rows_of_block, spec.name)
         # this recorder's samples: from the first one it wrote up to the horizon
@@ -151,9 +151,9 @@ def _check_kill(
         window = rows_of_block[
             (rows_of_block["true_ns"] >= first_ns) & (rows_of_block["true_ns"] < horizon_ns)
         ]
-        truth = _truth_sample_keys(window, spec.name)
+        truth = truth_sample_keys(window, spec.name)
         assert sum(truth.values()) > 0, (i, spec.name)
-        assert _coverage(truth, got) == 1.0, (i, spec.name)
+        assert coverage(truth, got) == 1.0, (i, spec.name)
     return sent_old, missing, len(messages[topics.CAMERA_IMAGE])
 
 
@@ -291,7 +291,7 @@ def test_kill_9_of_the_emulator_the_recorder_logs_it_and_resumes_in_the_same_fil
         _stop_all(recorder, first.proc, *([second.proc] if second else []))
     assert recorder.returncode == 0, err
     path = tmp_path / "sessions" / "resumed.mcap"
-    messages = _messages(path)  # a valid, finished file (CRCs checked)
+    messages = read_messages(path)  # a valid, finished file (CRCs checked)
     logs = [Log.FromString(d).message for _t, d in messages[topics.COLLECTOR_LOG]]
     assert any(m.startswith("disconnect: radio") for m in logs), logs
     assert any("camera" in m and "disconnect" in m for m in logs), logs
@@ -299,7 +299,7 @@ def test_kill_9_of_the_emulator_the_recorder_logs_it_and_resumes_in_the_same_fil
     assert second is not None
     frames = pd.read_parquet(second.truth / "frames.parquet")
     truth_images = Counter(frames["jpeg_crc32"].astype(np.int64).tolist())
-    images = _image_keys(messages)
+    images = image_keys(messages)
     # the restarted drone's frames are in the same file (most: the reconnect takes a moment)
     assert sum((truth_images & images).values()) >= 0.5 * len(frames), (len(frames), logs)
     camera = [json.loads(d) for _t, d in messages[topics.CAMERA_FRAME]]

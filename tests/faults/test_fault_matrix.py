@@ -54,7 +54,7 @@ from tests.collector.conftest import (
     start_recorder,
     wait_until_recording,
 )
-from tests.collector.test_record_emulated import _image_keys, _messages
+from tests.collector.test_record_emulated import image_keys, read_messages
 from tests.faults.sensor_labels import judge_on_logged_tof
 
 # Time-scale 1: rendering a frame costs ~12 ms (~25 ms at load 7), so an emulator at scale 2
@@ -197,7 +197,7 @@ def _fly(root: Path, index: int, name: str) -> Flight:
 
 
 def _matched_share(path: Path) -> float:
-    messages = _messages(path)
+    messages = read_messages(path)
     matched = sum(bool(json.loads(d)["matched"]) for _t, d in messages.get(topics.SYNC_MATCH, []))
     return matched / max(1, len(messages.get(topics.CAMERA_IMAGE, [])))
 
@@ -294,10 +294,10 @@ def _inspect(path: Path) -> tuple[dict[str, int], dict[str, int]]:
 
 
 def _row(flight: Flight, dataset: pd.DataFrame, threshold_mm: int) -> dict[str, object]:
-    messages = defaultdict(list, _messages(flight.path))  # a topic may have no message
+    messages = defaultdict(list, read_messages(flight.path))  # a topic may have no message
     truth = pd.read_parquet(flight.truth / "frames.parquet")
     truth_crcs = Counter(truth["jpeg_crc32"].astype(np.int64).tolist())
-    images = _image_keys(messages)
+    images = image_keys(messages)
     camera = [json.loads(d) for _t, d in messages[topics.CAMERA_FRAME]]
     damaged = [f for f in camera if f["status"] != "ok"]
     logs = [Log.FromString(d).message for _t, d in messages[topics.COLLECTOR_LOG]]

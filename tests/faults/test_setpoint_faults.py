@@ -26,7 +26,7 @@ import pandas as pd
 import pytest
 
 from tests.firmware_stubs.conftest import start_emulator
-from tests.firmware_stubs.test_emulate_commander import _every, _take_off, connected
+from tests.firmware_stubs.test_emulate_commander import connected, send_every, take_off
 
 pytestmark = pytest.mark.slow
 
@@ -85,8 +85,8 @@ def _fly(tmp_path: Path, name: str) -> Row:
             send(pk, *args, **kwargs)
 
         cf.send_packet = counted  # the commander's packets (and close_link's) are counted
-        _take_off(cf, height_m=BASE_Z_M - 0.02)  # not mistaken for a numbered setpoint
-        _every(0.01, 4.0, hover)
+        take_off(cf, height_m=BASE_Z_M - 0.02)  # not mistaken for a numbered setpoint
+        send_every(0.01, 4.0, hover)
         for _ in range(5):
             cf.commander.send_stop_setpoint()
             time.sleep(0.01)

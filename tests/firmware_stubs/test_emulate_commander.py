@@ -43,7 +43,7 @@ def connected(uri: str) -> Iterator[Any]:
         scf.close_link()
 
 
-def _every(period_s: float, until_s: float, send: Callable[[float], None]) -> None:
+def send_every(period_s: float, until_s: float, send: Callable[[float], None]) -> None:
     """Call ``send(t)`` every ``period_s`` of wall time (t since the start) until ``until_s``."""
     t0 = time.monotonic()
     k = 0
@@ -74,10 +74,10 @@ def _arm(cf: Any) -> None:
     raise AssertionError("the drone did not arm")
 
 
-def _take_off(cf: Any, height_m: float = 0.4, seconds: float = 2.0) -> None:
+def take_off(cf: Any, height_m: float = 0.4, seconds: float = 2.0) -> None:
     _arm(cf)
     time.sleep(0.1)  # arming -> ready to fly: two supervisor cycles
-    _every(0.01, seconds, lambda t: cf.commander.send_hover_setpoint(0, 0, 0, height_m))
+    send_every(0.01, seconds, lambda t: cf.commander.send_hover_setpoint(0, 0, 0, height_m))
 
 
 def _truth(emu: RunningEmulator) -> tuple[pd.DataFrame, pd.DataFrame, pd.DataFrame]:
@@ -94,12 +94,12 @@ def test_on_the_floor_until_armed_then_hovers_and_turns_as_commanded(
     emu = emulator_factory("--pilot", "remote", "--scenario", "corridor-straight")
     with connected(emu.radio_uri) as cf:
         # not armed: hover setpoints do nothing
-        _every(0.01, 0.5, lambda t: cf.commander.send_hover_setpoint(0, 0, 0, 0.4))
+        send_every(0.01, 0.5, lambda t: cf.commander.send_hover_setpoint(0, 0, 0, 0.4))
         assert not _info(cf) & 0x02  # not armed
-        _take_off(cf)
+        take_off(cf)
         assert _info(cf) & 0x12 == 0x12  # armed and flying
-        _every(0.01, 2.0, lambda t: cf.commander.send_hover_setpoint(0.3, 0, 30.0, 0.4))
-        _every(0.01, 0.3, lambda t: cf.commander.send_stop_setpoint())
+        send_every(0.01, 2.0, lambda t: cf.commander.send_hover_setpoint(0.3, 0, 30.0, 0.4))
+        send_every(0.01, 0.3, lambda t: cf.commander.send_stop_setpoint())
     assert emu.stop() == 0
     traj, setpoints, _events = _truth(emu)
     hovers = setpoints[setpoints["kind"] == "hover"]
@@ -123,8 +123,8 @@ def test_watchdog_levels_at_half_a_second_and_cuts_the_motors_at_two(
 ) -> None:
     emu = emulator_factory("--pilot", "remote", "--scenario", "corridor-straight")
     with connected(emu.radio_uri) as cf:
-        _take_off(cf)
-        _every(0.01, 1.0, lambda t: cf.commander.send_hover_setpoint(0.2, 0, 20.0, 0.4))
+        take_off(cf)
+        send_every(0.01, 1.0, lambda t: cf.commander.send_hover_setpoint(0.2, 0, 20.0, 0.4))
         time.sleep(3.0)  # silent: no setpoint at all (close_link's zero setpoint comes later)
         assert _info(cf) & 0x40  # locked
     assert emu.stop() == 0
@@ -148,7 +148,7 @@ def test_kill_cuts_the_motors_within_100_ms(
 ) -> None:
     emu = emulator_factory("--pilot", "remote", "--scenario", "corridor-straight")
     with connected(emu.radio_uri) as cf:
-        _take_off(cf)
+        take_off(cf)
         cf.commander.send_stop_setpoint()
         time.sleep(0.5)
     assert emu.stop() == 0
@@ -164,9 +164,9 @@ def test_flying_into_a_wall_is_a_crash(
 ) -> None:
     emu = emulator_factory("--pilot", "remote", "--scenario", "corridor-straight")
     with connected(emu.radio_uri) as cf:
-        _take_off(cf)
+        take_off(cf)
         # sideways into the corridor's wall, and keep pushing
-        _every(0.01, 4.0, lambda t: cf.commander.send_hover_setpoint(0, 0.8, 0, 0.4))
+        send_every(0.01, 4.0, lambda t: cf.commander.send_hover_setpoint(0, 0.8, 0, 0.4))
         assert _info(cf) & 0x80  # crashed
     assert emu.stop() == 0
     traj, _setpoints, events = _truth(emu)

@@ -194,8 +194,8 @@ ARROW_CASES = {"regular", "nan", "int-in-float-column"}  # the others take the s
     ],
 )
 def test_state_table_arrow_path_equals_the_message_by_message_decode(case: str) -> None:
-    from labeling.recordings.load import _decode_topics, _states
-    from labeling.recordings.states import _block_table_arrow, _state_table
+    from labeling.recordings.load import decode_topics, states_from_messages
+    from labeling.recordings.states import block_table_arrow, state_table
 
     edits = {
         "regular": {},
@@ -231,11 +231,11 @@ def test_state_table_arrow_path_equals_the_message_by_message_decode(case: str) 
         ],
     }
     path = Path("x.mcap")
-    expected = _state_table(_decode_topics(raw, path), [base, other])
-    got = _states(raw, [base, other], path)
+    expected = state_table(decode_topics(raw, path), [base, other])
+    got = states_from_messages(raw, [base, other], path)
     pd.testing.assert_frame_equal(got, expected)
     # the cases Arrow reads itself, the others fall back: both ways are compared above
-    arrow_read = _block_table_arrow(raw[base]) is not None
+    arrow_read = block_table_arrow(raw[base]) is not None
     assert arrow_read == (case in ARROW_CASES), (case, arrow_read)
     assert list(got.columns)[:4] == ["tick", "epoch", "host_receive_ns", "range.front"]
     if case == "nan":
@@ -249,7 +249,7 @@ def test_state_table_arrow_path_equals_the_message_by_message_decode(case: str) 
 def test_nearest_merge_of_blocks_is_pandas_merge_asof(seed: int) -> None:
     # small key ranges: many ties and repeated receive times, the cases where "nearest" must
     # pick what merge_asof picks
-    from labeling.recordings.states import _merge_blocks
+    from labeling.recordings.states import merge_blocks
 
     rng = np.random.default_rng(seed)
     span = int(rng.integers(1, 60))
@@ -276,4 +276,4 @@ def test_nearest_merge_of_blocks_is_pandas_merge_asof(seed: int) -> None:
         other = blocks[topic].sort_values("host_receive_ns", kind="stable")
         other = other.drop(columns=["tick", "epoch"])
         table = pd.merge_asof(table, other, on="host_receive_ns", direction="nearest")
-    pd.testing.assert_frame_equal(_merge_blocks(blocks), table.reset_index(drop=True))
+    pd.testing.assert_frame_equal(merge_blocks(blocks), table.reset_index(drop=True))

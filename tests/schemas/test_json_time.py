@@ -123,24 +123,24 @@ def _blocks(n: int, *, legacy: bool, legacy_at: int = -1) -> list[bytes]:
 
 @pytest.mark.parametrize("case", ["new", "mixed"])
 def test_the_state_log_reads_time_objects_exactly(case: str) -> None:
-    from labeling.recordings.load import _states
-    from labeling.recordings.states import _block_table_arrow
+    from labeling.recordings.load import states_from_messages
+    from labeling.recordings.states import block_table_arrow
 
     topic = topics.log_block_topic("range")
     path = Path("x.mcap")
     new = _blocks(6, legacy=False, legacy_at=3 if case == "mixed" else -1)
-    got = _states({topic: new}, [topic], path)
-    expected = _states({topic: _blocks(6, legacy=True)}, [topic], path)
+    got = states_from_messages({topic: new}, [topic], path)
+    expected = states_from_messages({topic: _blocks(6, legacy=True)}, [topic], path)
     pd.testing.assert_frame_equal(got, expected)
     assert int(got["host_receive_ns"].iloc[0]) == 1_797_435_696_274_533_218
-    assert (_block_table_arrow(new) is not None) == (case == "new")  # Arrow reads the objects
+    assert (block_table_arrow(new) is not None) == (case == "new")  # Arrow reads the objects
 
 
 def test_a_malformed_time_is_a_damaged_file() -> None:
     from labeling.errors import DatasetError
-    from labeling.recordings.load import _states
+    from labeling.recordings.load import states_from_messages
 
     topic = topics.log_block_topic("range")
     bad = [m.replace(b'"nsec":', b'"nsec":1', 1) for m in _blocks(3, legacy=False)]  # >= 1e9
     with pytest.raises(DatasetError):
-        _states({topic: bad}, [topic], Path("x.mcap"))
+        states_from_messages({topic: bad}, [topic], Path("x.mcap"))
