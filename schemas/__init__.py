@@ -1,9 +1,3 @@
-"""The contracts every other package shares.
-
-Stage: none (shared vocabulary). Topic names, metadata keys, wire constants, the JSON Schemas of
-our MCAP messages (``schemas/json/*.json``), the label-override sidecar format and the project's
-error base class.
-
-May import: the standard library and numpy only; never another project package.
-I/O: none, except :mod:`schemas.json_schemas`, which reads the packaged ``.json`` files.
-"""
+"""The contracts every package shares: topic and metadata names, wire constants, the JSON Schemas of
+our MCAP messages, the label-override sidecar and the error base class.
+Imports no other project package; no I/O except :mod:`schemas.json_schemas` (packaged files)."""

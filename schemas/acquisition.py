@@ -1,8 +1,5 @@
-"""Pure. The characteristics of one acquisition, as the PULP-Dronet v3 dataset records them.
-
-Written as the ``acquisition`` metadata record of every MCAP file and copied into every exported
-row. Values are the dataset's own vocabulary (``characteristics.json`` of PULP-Dronet v3).
-"""
+"""Pure. The characteristics of one acquisition in PULP-Dronet v3's vocabulary
+(``characteristics.json``): every MCAP's ``acquisition`` metadata record, copied into every row."""
 
 from __future__ import annotations
 

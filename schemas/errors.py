@@ -1,9 +1,5 @@
-"""Pure. The project's error base class.
-
-Every error a user can act on derives from :class:`DronetError`; each package adds its own
-subclass in its ``errors.py`` (``RecordingError``, ``DatasetError``...). The CLI prints a
-``DronetError`` as one line on stderr and exits 2; anything else is a bug and keeps its traceback.
-"""
+"""Pure. :class:`DronetError`, the base of every error a user can act on (one stderr line, exit 2);
+each package subclasses it in its ``errors.py``."""
 
 from __future__ import annotations
 

@@ -1,8 +1,5 @@
-"""Adapter. The packaged JSON Schemas of our MCAP messages, as bytes for MCAP schema records.
-
-The log-block schema is generated from a :class:`~schemas.wire.LogBlockSpec` because its variable
-set is the LogConfig's (values are nested by group: ``{"range": {"front": 1234}}``).
-"""
+"""Adapter. The packaged JSON Schemas of our MCAP messages, as bytes for MCAP schema records; the
+log-block schema is generated from its :class:`~schemas.wire.LogBlockSpec` (nested by group)."""
 
 from __future__ import annotations
 

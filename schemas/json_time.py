@@ -1,9 +1,6 @@
-"""Pure. Host times in our JSON messages: Foxglove ``time`` objects ``{"sec", "nsec"}``, which
-any JSON reader holds exactly (ns since the Unix epoch exceed 2^53, JavaScript's exact range).
-
-A message carries ``host_receive_time`` (and ``host_first_byte_time``); recordings made before
-carried integer ``host_receive_ns``. :func:`with_ns_times` gives readers the integer either way.
-"""
+"""Pure. Host times in our JSON messages as Foxglove ``time`` objects ``{"sec", "nsec"}`` (int ns
+since the Unix epoch exceed 2^53); :func:`with_ns_times` gives readers the integer ns, also from
+older recordings' ``host_receive_ns``."""
 
 from __future__ import annotations
 

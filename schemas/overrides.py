@@ -1,8 +1,5 @@
-"""Pure. The label-override sidecar: frame edits made in the browser, applied by the build.
-
-File: ``<acquisition>.overrides.json`` beside ``<acquisition>.mcap`` (JSON Schema:
-``schemas/json/Overrides.json``). Writers replace it atomically (temp file + rename).
-"""
+"""Pure. The label-override sidecar ``<acquisition>.overrides.json`` beside the MCAP (JSON Schema
+``schemas/json/Overrides.json``): frame edits made in the browser, applied by the build."""
 
 from __future__ import annotations
 

@@ -1,9 +1,5 @@
-"""Pure. MCAP topic names, schema names and metadata record names (DESIGN §4).
-
-One MCAP file per acquisition. ``log_time`` is the host receive time (int ns since the Unix
-epoch); ``publish_time`` is the device time derived from GPIO ticks (int ns since tick 0 of the
-epoch).
-"""
+"""Pure. MCAP topic, schema and metadata record names; one MCAP per acquisition, ``log_time`` = host
+receive time (int ns since the Unix epoch), ``publish_time`` = device time (int ns since tick 0)."""
 
 from __future__ import annotations
 

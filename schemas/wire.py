@@ -1,8 +1,5 @@
-"""Pure. Wire constants shared by the emulated MCUs and the collector.
-
-Byte-level facts: ``docs/protocols.md`` (CRTP over UDP with cflib, the pulp-dronet frame
-streamer, the GPIO tick sync).
-"""
+"""Pure. Wire constants shared by the emulated MCUs and the collector (byte-level facts:
+``docs/protocols.md``)."""
 
 from __future__ import annotations
 
