@@ -1,9 +1,6 @@
-"""Adapter. The root of the ``dronet-collect`` command: composes one sub-app per package.
-
-Error convention: a :class:`~schemas.errors.DronetError` (bad input the user can fix) is printed
-as one line on stderr and exits with code 2; usage errors exit 2 too (click's rule); anything else
-is a bug and keeps its traceback (exit 1).
-"""
+"""Adapter. The root of the ``dronet-collect`` command, one sub-app per package: a
+:class:`~schemas.errors.DronetError` is one stderr line and exit 2; anything else keeps its
+traceback."""
 
 from __future__ import annotations
 

@@ -1,11 +1,5 @@
-"""Adapter. The manifest (inputs with sha256, config, seed, counts, content hash) and the data
-card (``README.md``: the top-level ``data_card.md`` template filled with string.Template, a
-Hugging Face dataset card) of a built dataset, with the yaw-rate histogram PNG (paper Fig. 4).
-
-``content_sha256`` hashes every data file (``data/**``, ``states/**``: relative path and sha256,
-sorted), so two builds from the same inputs, config and seed have the same value; the manifest's
-``built_at`` and the card's date are outside it.
-"""
+"""Adapter. A built dataset's manifest (inputs' sha256, config, seed, counts, ``content_sha256``
+over the data files) and data card (``README.md`` from ``data_card.md``), with the histogram PNG."""
 
 from __future__ import annotations
 

@@ -1,21 +1,5 @@
-"""Adapter. The Arrow schema of an exported dataset and its on-disk layout.
-
-A built dataset directory::
-
-    DATASET/
-      data/split=train/<acquisition_id>.parquet   # one row per frame (FRAME_SCHEMA), hive-
-      data/split=valid/...                        # partitioned: readers add the `split` column
-      data/split=test/...
-      states/<acquisition_id>.arrow               # the raw 100 Hz label/state log (Arrow IPC,
-                                                  # not Parquet: `*.parquet` globs see frames only)
-      manifest.json  README.md (the data card)  yaw_rate_histogram.png
-
-Read it with ``pd.read_parquet(DATASET / "data")``, ``pl.scan_parquet(DATASET / "data" / "**" /
-"*.parquet", hive_partitioning=True)`` or duckdb's ``read_parquet('DATASET/data/*/*.parquet',
-hive_partitioning = true)``, or Hugging Face's ``datasets.load_dataset(DATASET)`` (README.md's
-``configs``: ``valid`` is ``validation``). ``split`` lives in the directory name only (not in the
-files), so hive readers never see two ``split`` columns. ``image`` is ``{bytes, path}``.
-"""
+"""Adapter. A built dataset's Arrow schema and layout: ``data/split=<s>/<acq>.parquet`` (split in
+the directory name only), ``states/<acq>.arrow``, ``manifest.json``, ``README.md``, histogram."""
 
 from __future__ import annotations
 

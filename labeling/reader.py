@@ -1,15 +1,5 @@
-"""Adapter. Reads a built dataset the way a trainer consumes it: batches of network inputs.
-
-:func:`iter_training_batches` yields :class:`TrainingBatch` — ``images`` (n, side, side) uint8
-(PULP-Dronet's ``CenterCrop(side)`` of the originals, augmented copies as they are) with their
-``yaw_rate`` and ``collision`` labels — file by file, record batch by record batch:
-
-- from the ``pixels`` column when the dataset was built with it (``build --pixels``): the
-  column's bytes are viewed as one (n, side, side) array per batch, no decoding and no per-image
-  Python work;
-- otherwise from the JPEG column, decoded with ``cv2.imdecode`` on ``threads`` threads
-  (OpenCV releases the GIL while it decodes, so 2 threads use 2 cores).
-"""
+"""Adapter. A built dataset as a trainer reads it: :class:`TrainingBatch` of (n, side, side) uint8
+inputs and labels, viewed from the ``pixels`` column or decoded from JPEGs on N threads."""
 
 from __future__ import annotations
 

@@ -1,11 +1,6 @@
-"""Adapter. One split of a built dataset as a ``torch.utils.data.Dataset`` (``pip install
-'dronet-collect[torch]'``), item for item what PULP-Dronet's ``DronetDatasetV3`` with
-``CenterCrop(200)`` + ``ToTensor`` gives: a 1×side×side float32 image in [0, 1] and the float32
-target ``[yaw_rate, collision]``. Rows in file order (acquisitions sorted, then the file's rows).
-
-Labels are read when it is made; images only when an item is asked for, in the process that
-asks (each ``DataLoader`` worker opens the files itself, one column per file, kept for reuse).
-"""
+"""Adapter. One split as a ``torch.utils.data.Dataset``, item for item PULP-Dronet's
+``DronetDatasetV3`` + ``CenterCrop(200)`` + ``ToTensor``: 1×side×side float32 in [0, 1] and the
+float32 target ``[yaw_rate, collision]``; rows in file order."""
 
 from __future__ import annotations
 

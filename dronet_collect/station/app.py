@@ -1,10 +1,5 @@
-"""Adapter. The collection station: one live link for the session, acquisitions started and
-stopped on it (Record / Stop, then Keep / Discard), the console fed without ever blocking it.
-
-Threads: the link's dispatcher (hot path: the acquisition writes; the console subscriber only
-appends to bounded drop-oldest queues), the console thread (labels, plots, page updates) and
-viser's callback pool (buttons), serialised by one lock for the session's state.
-"""
+"""Adapter. The collection station: one live link for the session, acquisitions started and stopped
+on it (Record / Stop, Keep / Discard), the console fed without ever blocking the link."""
 
 from __future__ import annotations
 

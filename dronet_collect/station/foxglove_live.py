@@ -1,8 +1,5 @@
-"""Adapter. The live link's topics served to the Foxglove app through foxglove-sdk's WebSocket
-server: ``/camera/image``, ``/camera/frame``, ``/stm32/<block>``, ``/stm32/pose``,
-``/collector/log``, with the recordings' schemas and message bytes. Never blocks the link: a
-bounded drop-oldest queue and a thread of its own; the SDK drops the oldest per slow client.
-"""
+"""Adapter. The live link's topics served to the Foxglove app (foxglove-sdk WebSocket server) with
+the recordings' schemas and bytes; never blocks the link (bounded drop-oldest queue, own thread)."""
 
 from __future__ import annotations
 

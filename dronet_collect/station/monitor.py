@@ -1,9 +1,5 @@
-"""Adapter. What the console shows, from the live link's events: the latest frame, the last
-seconds of ToF / yaw command / battery / link / sync, the path, and the build's label of every
-matched frame (``labeling`` code: the recording's frame table and ``label_frames``).
-
-Times are host ns (``time.time_ns``, as ``host_receive_ns``); one thread feeds it, any reads.
-"""
+"""Adapter. What the console shows from the live link's events (latest frame, recent ToF / yaw /
+battery / link / sync, the path, each matched frame's label); host ns; one writer thread."""
 
 from __future__ import annotations
 

@@ -1,11 +1,5 @@
-"""Adapter. Where the browser's sequences come from and where its edits go.
-
-Two sources behind one :class:`SequenceSource` seam: a directory of recordings (``*.mcap``,
-read with the build's MCAP loader) and a built dataset (Parquet, hive-partitioned by split,
-columns of DESIGN §5; only original rows, augmented copies are skipped). Edits are the
-``<acquisition>.overrides.json`` sidecar beside ``<acquisition>.mcap`` (``schemas/overrides.py``),
-replaced atomically (temp file + ``os.replace``) so a crash never leaves half a file.
-"""
+"""Adapter. The browser's sequences behind one :class:`SequenceSource` seam (a recordings folder
+or a built dataset's original rows) and its edits: the overrides sidecar, replaced atomically."""
 
 from __future__ import annotations
 

@@ -1,11 +1,5 @@
-"""Pure. The browser's state and every GUI event as a function ``old state -> new state``.
-
-What is listed (sequences and metadata filters), which sequence is open, which frame shows, whether
-it plays, and the label edits of the open sequence (a :class:`~schemas.overrides.Overrides`).
-The viser view (:mod:`labeling.browse.view`) only renders a state and turns clicks into calls of
-these functions; the data adapter (:mod:`labeling.browse.sources`) loads :class:`SequenceTrack`
-values and writes the overrides. Nothing here opens a file, a socket or reads a clock.
-"""
+"""Pure. The browser's state (listed sequences, filters, open sequence, frame, playback, label
+edits) and every GUI event as a function ``old state -> new state``; no file, socket or clock."""
 
 from __future__ import annotations
 

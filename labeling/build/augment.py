@@ -1,12 +1,5 @@
-"""Pure. Augmentation of training frames: random crop, horizontal flip, brightness, vignetting,
-blur; each copy records its parameters.
-
-Order: crop (``crop_size_px`` square at a uniform random position in the 324×244 frame) ->
-flip (negates the yaw-rate label: a left turn seen in a mirror is a right turn) -> brightness
-gain -> vignetting (gain ``1 - v (r / r_corner)^2``) -> Gaussian blur. Originals are exported as
-received (the full frame; PULP-Dronet's loader centre-crops 200×200 itself), augmented copies at
-the crop size, which that crop leaves unchanged.
-"""
+"""Pure. Augmented training copies: crop -> flip (negates yaw_rate) -> brightness -> vignetting
+(gain ``1 - v (r / r_corner)^2``) -> Gaussian blur; each copy records its parameters."""
 
 from __future__ import annotations
 

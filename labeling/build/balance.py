@@ -1,12 +1,5 @@
-"""Pure. Balancing: remove part of the yaw-rate == 0 frames (the pilot flying straight).
-
-Straight flight dominates a piloted dataset (the gamepad's dead zone makes most yaw commands
-exactly 0), so the paper removes a portion of the zero-yaw frames. Either a fixed fraction is
-removed (``remove_fraction``, default 0.85 as pulp-dronet's partitioning keeps 15 %) or just
-enough that zero-yaw frames make up ``target_zero_share`` of all frames:
-``removed = round((zeros - share * total) / (1 - share))``, e.g. 600 zeros in 1000 frames,
-share 0.3 -> remove 429, leaving 171 of 571 (29.9 %).
-"""
+"""Pure. Removes part of the yaw_rate == 0 frames: a fixed ``remove_fraction`` (default 0.85) or
+``round((zeros - share * total) / (1 - share))`` to reach ``target_zero_share``."""
 
 from __future__ import annotations
 

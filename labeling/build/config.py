@@ -1,11 +1,5 @@
-"""Pure. The build configuration: frozen dataclasses, parsed strictly from TOML text.
-
-Defaults are the PULP-Dronet v3 paper's settings (collision < 2000 mm with a valid range
-status; yaw-rate = ctrltarget.yaw / 90 deg/s clipped to [-1, 1]; 70/10/20 split; augmentation
-of the training split by crop, flip, brightness, vignetting and blur). Every key is documented
-in ``labeling/build.example.toml``; an unknown key or a value of the wrong type is a
-:class:`~schemas.errors.ConfigError` (exit 2).
-"""
+"""Pure. The build configuration: frozen dataclasses parsed strictly from TOML (defaults: the
+PULP-Dronet v3 paper; keys in ``labeling/build.example.toml``); a bad key is a ConfigError."""
 
 from __future__ import annotations
 

@@ -1,13 +1,5 @@
-"""Pure. Labels from the matched state: collision (ToF) and yaw-rate (pilot command).
-
-- collision = 1 when the front range matched to the frame is valid (status in
-  ``valid_statuses``) and below ``threshold_mm``; invalid readings are kept, flagged
-  (``range_valid`` False) and labelled 0.
-- yaw_rate = source / full_scale_dps clipped to [-1, 1]; left turn positive (PULP-Dronet).
-  ``ctrltarget.yaw = 45 deg/s`` -> 0.5; ``-120 deg/s`` -> -1.0.
-
-Frames that cannot be labelled (unmatched, or not decoded "ok") are dropped and counted.
-"""
+"""Pure. Labels from the matched state: collision = valid front range < ``threshold_mm``; yaw_rate =
+command / ``full_scale_dps`` clipped to [-1, 1], left positive (45 deg/s -> 0.5)."""
 
 from __future__ import annotations
 

@@ -1,10 +1,5 @@
-"""Pure. The dataset-wide steps over the labelled frames of all acquisitions: balance, then split.
-
-Input: one table of every labelled frame (``acquisition_id``, ``frame_seq``, ``t_exposure_ns``,
-``yaw_rate``, ``label_bin``). Output: the kept frames with their split code. The table is sorted
-by (acquisition_id, frame_seq) first, so the result depends only on the inputs and the seed,
-never on the order in which worker processes returned.
-"""
+"""Pure. The dataset-wide steps, balance then split, over every acquisition's labelled frames,
+sorted by (acquisition_id, frame_seq) first: the result never depends on worker order."""
 
 from __future__ import annotations
 

@@ -1,20 +1,5 @@
-"""Pure. Train/valid/test assignment: by whole acquisition (default) or the paper's temporal rule.
-
-Split codes: 0 train, 1 valid, 2 test, -1 dropped (a guard-gap frame).
-
-- **By acquisition** (default): adjacent frames are near-duplicates, so no flight may appear in
-  two splits. Acquisitions are assigned greedily, largest first (ties in seeded random order), to
-  the split that minimises the frame-fraction error plus a stratification term (each split's
-  label-bin shares vs the whole dataset's), then improved by single moves and pairwise swaps
-  while the cost drops; no split with a positive fraction stays empty when there are enough
-  acquisitions. Like scikit-learn's StratifiedGroupKFold, for unequal fractions. The seed
-  breaks ties (acquisitions of similar size and content), so it matters most for small sets.
-- **Temporal** (pulp-dronet ``dataset_partitioning.py``): per acquisition and per label bin, in
-  time order, frame ``i`` of ``n`` goes to train when ``i < f_train (n-1)``, to test when
-  ``i > (f_train + f_valid)(n-1)``, else to valid. With ``guard_ns > 0``, a frame closer than
-  that to a frame of another split of the same acquisition is dropped (the paper has no guard;
-  bins interleave in time, so its train and test frames can be 100 ms apart).
-"""
+"""Pure. Split codes (0 train, 1 valid, 2 test, -1 dropped by the guard): by whole acquisition
+(greedy + moves + swaps, label-bin stratified) or the paper's per-bin temporal rule."""
 
 from __future__ import annotations
 

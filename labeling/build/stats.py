@@ -1,9 +1,5 @@
-"""Pure. Dataset statistics for the data card and the manifest: counts per split and label
-bin, the yaw-rate histogram, the trivial predictors' scores.
-
-Trivial predictors (paper Fig. 4): always yaw-rate 0 (its RMSE is ``sqrt(mean(y^2))``),
-always collision 0 and always collision 1 (their accuracy is the share of 0 / 1 labels).
-"""
+"""Pure. Dataset statistics for the card and the manifest: counts per split and label bin, the
+yaw-rate histogram, the trivial predictors' scores (yaw 0: RMSE; collision 0 / 1: accuracy)."""
 
 from __future__ import annotations
 

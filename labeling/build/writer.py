@@ -1,15 +1,5 @@
-"""Adapter. ``dronet-collect build``: recordings -> a labelled, balanced, augmented, split dataset.
-
-A map over acquisitions (worker processes) then dataset-wide steps::
-
-    phase 1, per acquisition:  load frame table (recordings.load) -> label + overrides (labels)
-    dataset-wide:              balance, split (plan)                      -- small tables only
-    phase 2, per acquisition:  stream JPEGs -> Parquet rows (+ augmented copies for train)
-    finally:                   manifest.json, data card, histogram; rename into place
-
-JPEGs are streamed one at a time and written in record batches, so memory is bounded by a
-batch per worker, never the dataset. The output appears atomically (formats.atomic).
-"""
+"""Adapter. ``dronet-collect build``: phase 1 per acquisition (frame table, labels), balance and
+split, phase 2 per acquisition (JPEGs streamed to Parquet), then manifest and card; atomic."""
 
 from __future__ import annotations
 

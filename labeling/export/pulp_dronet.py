@@ -1,28 +1,5 @@
-"""Adapter. ``dronet-collect export --format pulp-dronet``: the PULP-Dronet v3 folder layout.
-
-Read from pulp-platform/pulp-dronet @98f15cf ``tiny-pulp-dronet-v3/classes.py`` and
-``utility.py`` (never copied), the layout its training code loads unchanged::
-
-    OUT/acquisitions.csv                      # ours: folder -> acquisition_id (ignored by it)
-    OUT/acquisition1/images/<tick>.jpeg       # originals: the full 324x244 frame as received
-    OUT/acquisition1/images/<tick>.a1.jpeg    # augmented copies: 200x200 (train only)
-    OUT/acquisition1/labeled_images.csv       # filename,label_yaw_rate,label_collision
-    OUT/acquisition1/labels_partitioned.csv   # ... + partition (train/valid/test)
-    OUT/acquisition1/characteristics.json     # [{scenario, path, obstacles, height, ...}]
-    OUT/acquisition1/state_labels_DroneState.csv  # timeTicks + logged variables (100 Hz)
-
-Facts that decide it:
-- ``classes.Dataset.initialize_from_filesystem`` takes every directory whose *basename contains
-  "acquisition"*: so folders are ``acquisitionN`` and OUT's own name must not contain it.
-- ``classes.Acquisition`` reads ``labeled_images.csv`` when present (otherwise it re-matches
-  states to images by the integer before the first "." of each file name, so every name keeps
-  the tick there); ``characteristics.json`` is a list holding one dict.
-- ``DronetDatasetV3.read_csv_label`` reads ``filename``, ``partition``, ``label_yaw_rate``
-  (float), ``label_collision`` (int) from ``labels_partitioned.csv`` and divides the yaw-rate by
-  90 (``normalize_yaw_rate(y, 90)``): the file holds deg/s, so we write ``yaw_rate * 90``.
-- ``training.py`` applies ``CenterCrop(200)`` to every split: originals stay full frames
-  (cropped by the loader), augmented copies are already 200x200 (CenterCrop leaves them alone).
-"""
+"""Adapter. ``export --format pulp-dronet``: the PULP-Dronet v3 folder layout its training code
+loads unchanged (``acquisitionN/images``, ``labels_partitioned.csv`` in deg/s, ...)."""
 
 from __future__ import annotations
 

@@ -1,15 +1,5 @@
-"""Adapter. Reads our MCAP acquisitions (DESIGN §4) into per-acquisition frame tables.
-
-A directory of ``<acquisition_id>.mcap`` files (the recorder's output) becomes a list of
-:class:`Acquisition`: its characteristics, its metadata records and a frame table (one row per
-``/sync/match`` message joined with its ``/camera/frame``). JPEGs are not loaded with the table;
-:func:`iter_jpegs` streams them in log order and :class:`JpegReader` fetches one by ``frame_seq``
-(one chunk read, through the file's chunk index).
-
-Every way a file can be unusable is a one-line :class:`~labeling.errors.DatasetError` naming the
-file and what to do: not an MCAP, truncated (``dronet-collect recover``), not ours (no camera
-channels), not synchronised (``dronet-collect resync``), an empty directory.
-"""
+"""Adapter. Our MCAP acquisitions as per-acquisition frame tables (``/sync/match`` joined with
+``/camera/frame``; JPEGs by :func:`iter_jpegs` / :class:`JpegReader`); unusable files refused."""
 
 from __future__ import annotations
 
