@@ -1,8 +1,5 @@
-"""Adapter. ``python -m firmware_stubs [OPTIONS]``: the ``emulate`` command alone.
-
-Same options and output as ``dronet-collect emulate``; it starts faster because it does not
-import the collector's and the dataset stage's commands.
-"""
+"""Adapter. ``python -m firmware_stubs [OPTIONS]``: the ``emulate`` command alone, same options and
+output as ``dronet-collect emulate`` without importing the other stages' commands."""
 
 from __future__ import annotations
 

@@ -1,18 +1,6 @@
-"""Pure. The GPIO tick clock shared by the GAP8 and the STM32 (aideck-stream.md §2).
-
-The STM32 sends one reset pulse; on its falling edge (``t = 0`` of simulated time, the origin of
-every ``t_ns``) the GAP8 zeroes its counter and starts toggling a GPIO: each toggle handler
-re-arms a 15 ms timer *relative to when it ran*, on the GAP8's own oscillator. So edge ``k`` is at
-
-    e_k = e_{k-1} + 15 ms · (1 + drift_ppm·1e-6) + jitter_k,   e_0 = 0,
-
-with ``jitter_k`` ≥ 0 (exponential, mean ``rearm_jitter_mean_ns``): the handler always runs a
-little late. With the defaults (drift 80 ppm, jitter mean 40 µs) the mean period is
-15 ms · 1.00008 + 40 µs = 15.0412 ms. The GAP8 tick at time ``t`` is the number of edges in
-(0, t]; the STM32 counts the same edges since *its* reset pulse, so an STM32 reboot starts a new
-epoch at a later edge (:meth:`TickClock.stm32_tick_at`). ``start_tick`` offsets both counters
-(a fault, to reach the 24-bit wrap or the 0xD8FF phantom-SOI tick quickly).
-"""
+"""Pure. The GPIO tick clock shared by the GAP8 and the STM32: edge ``k`` at ``e_{k-1} +
+15 ms · (1 + drift_ppm·1e-6) + jitter_k`` (jitter ≥ 0), ``t = 0`` at the reset pulse; an STM32
+reboot is a new epoch counted from a later edge."""
 
 from __future__ import annotations
 

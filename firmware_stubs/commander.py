@@ -1,13 +1,6 @@
-"""Pure. The STM32's flight control as the firmware runs it (docs/protocols.md §4).
-
-:meth:`FlightControl.receive` applies one CRTP packet of the setpoint path (ports 3, 7, 8, 9 and
-13 channel 0) at its arrival time and returns its replies; :meth:`FlightControl.step` runs one
-10 ms stabilizer cycle: the high-level planner (100 Hz), the commander's priority slot, the
-supervisor (every 4th cycle: 25 Hz) with its watchdog (500 ms level out, 2000 ms motors off),
-arming, tumble and crash handling, and returns the setpoint the controller flies after the
-supervisor's override. Times are simulated ns; a packet arriving at ``t`` is seen by the cycles
-after ``t``.
-"""
+"""Pure. The STM32's flight control as the firmware runs it (``docs/protocols.md``): setpoint
+packets applied at their arrival (simulated ns), 10 ms stabilizer cycles with the planner, priority
+slot, 25 Hz supervisor and watchdog (500 ms level out, 2000 ms motors off)."""
 
 from __future__ import annotations
 

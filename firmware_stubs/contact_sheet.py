@@ -1,11 +1,5 @@
-"""Adapter. Draws the contact sheet of docs/: what the emulated camera sees, with its labels.
-
-Three scenarios (dark corridor, bright outdoor, U-turn with obstacles), five frames each, every
-frame the JPEG exactly as the GAP8 would send it, decoded, with the front ToF reading (mm and
-range status), the collision label it implies (valid and < 2 m) and the pilot's yaw-rate label.
-
-    .venv/bin/python -m firmware_stubs.contact_sheet docs/contact_sheet.png
-"""
+"""Adapter. The contact sheet of ``docs/``: five frames each of three scenarios as the GAP8 sends
+them, with the front ToF reading and the collision and yaw-rate labels."""
 
 from __future__ import annotations
 

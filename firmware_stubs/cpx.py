@@ -1,8 +1,5 @@
-"""Pure. Bitcraze's wifi-img-streamer on the GAP8 (``docs/protocols.md`` §5): a JPEG as CPX packets.
-
-One frame: capture, encode the whole JPEG into the 15 KB buffer, then the 0xBC image header, the
-JPEG header, 1020-B entropy chunks (a zero-length one after an exact multiple), the footer.
-"""
+"""Pure. Bitcraze's wifi-img-streamer on the GAP8 (``docs/protocols.md`` §5): one JPEG encoded into
+the 15 KB buffer, then sent as CPX packets (0xBC header, JPEG header, 1020-B chunks, footer)."""
 
 from __future__ import annotations
 

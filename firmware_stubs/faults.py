@@ -1,9 +1,5 @@
-"""Pure. Fault switches of the emulator (``--fault NAME=VALUE``, repeatable).
-
-Each fault has a name, a type, a default (= off / nominal) and one line of help;
-``dronet-collect emulate --list-faults`` prints this table. Radio loss only ever drops LOGDATA
-packets: a dropped *reply* would hang cflib for ever (crtp-udp.md §2), which no real link does.
-"""
+"""Pure. The emulator's fault switches (``--fault NAME=VALUE``): name, type, default (off) and help;
+``emulate --list-faults`` prints them."""
 
 from __future__ import annotations
 

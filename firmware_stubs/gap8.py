@@ -1,23 +1,5 @@
-"""Pure. The GAP8 frame streamer and the NINA's TCP writes, as a schedule of timed writes.
-
-The pulp-dronet frame loop is strictly sequential (aideck-stream.md §1): capture (exposure, then
-readout), encode chunk by chunk on the FC — each chunk goes over SPI and NINA ``send()``s it as
-soon as it is coded — and after the final chunk the tick is latched into the u64 trailer. Then
-NINA sends, on the final packet, in order A: ``FF D9``, ``final‖tick``, ``HDR306``; in order B:
-``final‖tick``, ``FF D9``, ``HDR306``. The first frame after boot has no header in front of it.
-The next capture starts one frame period after the previous one, or right after the previous
-frame's last write when encoding took longer.
-
-Timing model (simulated ns): readout 8 ms after exposure, 3.2 ms per coded chunk (FC encode +
-SPI), 0.2 ms per NINA write. So a ~5 kB frame (7 chunks) is latched ~31 ms after its exposure
-ends: the trailer tick is *late* by 2–3 ticks, which the sync stage has to compensate. With
-``wifi_kbps`` (§4 row 12) NINA's blocking ``send()`` of a chunk
-takes its transfer time, and the SPI (so the GAP8) waits for it before the next chunk: the
-latched tick then lags exposure by the link's transfer time too, frame by frame.
-
-Damage faults mark the last write of a frame with ``damage`` (and give it no truth row): a
-frame the GAP8 encoded but no receiver can get back intact.
-"""
+"""Pure. The GAP8 frame loop and NINA's TCP writes as a schedule of timed writes (simulated ns):
+capture, chunk-by-chunk encode and send, tick latched into the trailer after the last chunk."""
 
 from __future__ import annotations
 

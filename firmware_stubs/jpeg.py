@@ -1,12 +1,5 @@
-"""Pure. JPEG in the GAP8's layout: a constant 306-byte header and per-frame entropy data.
-
-libjpeg (through ``cv2.imencode``, grayscale, fixed quality, standard Annex K Huffman tables,
-no restart markers) codes the entropy data; its header is then rebuilt the way the GAP8 writes
-it (aideck-stream.md §1.3): ``FF D8``, one DQT (the table libjpeg used), one DHT segment holding
-the Annex K luminance DC and AC tables (``FF C4 00 D2``), SOF0 244×324 one component with
-sampling 0x22, SOS — no APP0/JFIF. 2 + 69 + 212 + 13 + 10 = 306 bytes. A single-component scan
-is non-interleaved, so the sampling factor does not change how the entropy data decodes.
-"""
+"""Pure. JPEG in the GAP8's layout: libjpeg's entropy data behind the GAP8's constant 306-byte
+header (``FF D8``, DQT, Annex K DHT, SOF0 244×324, SOS; no APP0)."""
 
 from __future__ import annotations
 

@@ -1,18 +1,5 @@
-"""Adapter. The emulator process: the STM32 on UDP, the GAP8/NINA on TCP, one event loop.
-
-One thread, one ``selectors`` loop, no locks: it serves UDP requests as they come (one reply
-per request, crtp-udp.md §6.1), sends LOGDATA packets and NINA writes when their simulated time
-comes, and sleeps until the next event. Simulated time runs ``time_scale`` times faster than
-``time.monotonic_ns``; ``t_ns`` (simulated ns since the GPIO reset pulse) is what every pure
-module speaks.
-
-Accounting for the ground truth: a log packet counts when it was sent to the session peer (and
-not lost to the ``radio_loss`` fault); a frame counts when all its writes went to one connected
-TCP client (``has_header`` tells whether the 306-B header preceded it on that connection).
-Every injected fault event that reached the host is counted in ``injected`` (``faults.json``
-beside the truth): a frame no receiver can rebuild (truncated, reset, bad header) is there and
-not in ``frames.parquet``, a cut-short log packet is there and not in ``samples.parquet``.
-"""
+"""Adapter. The emulator process: the STM32 on UDP, the GAP8/NINA on TCP, one thread and one
+``selectors`` loop; ``t_ns`` (simulated ns since the reset pulse) runs ``time_scale`` × wall."""
 
 from __future__ import annotations
 

@@ -1,11 +1,5 @@
-"""Pure. Setpoint packets as the firmware decodes them (CRTP ports 3, 7 and 8; protocols.md §4).
-
-A :class:`Setpoint` is the firmware's ``setpoint_t`` reduced to what the emulator flies: per-axis
-modes, position (m), velocity (m/s, body frame when ``velocity_body``), attitude (deg), rates
-(deg/s, yaw positive counter-clockwise) and raw thrust. Decoders never raise: a packet too short
-for its type decodes to the null setpoint (all modes off, thrust 0: motors off), as a firmware
-that reads zeros would fly it.
-"""
+"""Pure. Setpoint packets (CRTP ports 3, 7, 8) decoded as the firmware's ``setpoint_t``: m, m/s,
+deg, deg/s (yaw positive counter-clockwise), raw thrust; a short packet is the null setpoint."""
 
 from __future__ import annotations
 

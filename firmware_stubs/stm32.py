@@ -1,14 +1,5 @@
-"""Pure. The emulated STM32's CRTP responder (crtp-udp.md §3, §4, §8), without the socket.
-
-:meth:`Stm32.handle` takes one datagram and returns the replies to send (every request gets
-exactly one reply; nothing here drops replies). :meth:`Stm32.due_log_packets` returns the
-LOGDATA packets whose sample time has come, each sampled at *its own* time from a
-:class:`StateSource`, so a late event loop delays packets but never changes their values.
-
-Log timing: block ``p`` (period byte) fires every ``p·10`` STM32 milliseconds from START, on the
-STM32's own crystal (``stm32_drift_ppm``). The 24-bit timestamp field carries the low 24 bits of
-the GPIO tick (the paper's ``setCustomTimestamp`` patch), not milliseconds.
-"""
+"""Pure. The emulated STM32's CRTP responder without the socket: exactly one reply per request, and
+LOGDATA packets each sampled at its own time (24-bit timestamp = the GPIO tick's low 24 bits)."""
 
 from __future__ import annotations
 

@@ -1,8 +1,5 @@
-"""Pure. The firmware supervisor's state machine (supervisor_state_machine.c), table for table.
-
-:func:`next_state` takes the current state and the condition bits of one supervisor cycle
-(25 Hz) and returns the state after at most one transition, as ``supervisorStateUpdate`` does.
-"""
+"""Pure. The firmware supervisor's state machine (``supervisor_state_machine.c``), table for table:
+one 25 Hz cycle's condition bits -> at most one transition."""
 
 from __future__ import annotations
 

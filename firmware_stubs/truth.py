@@ -1,28 +1,6 @@
-"""Adapter. Writes the emulator's ground truth: ``frames.parquet`` and ``samples.parquet``.
-
-Times are simulated ns since the GPIO reset pulse (tick 0 of the first epoch). Nothing in the
-product path reads these files; tests and benchmarks use them to measure sync and labels.
-
-``frames.parquet``: one row per frame sent to a TCP client — ``seq, tick, exposure_ns,
-latch_ns, range_true_mm, yaw_rate_cmd`` (normalised [-1, 1]), ``x_m, y_m, z_m, yaw_rad``, and
-``yaw_rate_cmd_dps, exposure_time_ns, jpeg_bytes, jpeg_crc32, has_header`` and ``ahead``
-(what ``range_true_mm`` measures to: wall, object, pedestrian or none).
-
-``samples.parquet``: one row per LOGDATA packet sent — ``block`` (the block id), ``tick`` (the
-STM32 counter, 32 bits; the wire carries its low 24), ``epoch`` (STM32 boot), ``true_ns``, and
-one column per log variable by full name (``range.front``...), null where the block lacks it.
-Values are what the host decodes (after packing to the fetch type).
-
-With ``--pilot remote`` also: ``trajectory.parquet``, every 10 ms step of the flight (pose,
-world-frame velocity, attitude, thrust, ``motors_on``, supervisor ``state`` and ``info``, the
-setpoint flown ``sp_*``); ``setpoints.parquet``, every setpoint-path packet as the STM32 received
-it (``t_ns`` of arrival, port, channel, ``kind``, raw ``payload``, decoded fields, null for
-commands without a setpoint); ``events.parquet``, crashes (``detail`` = what was hit), supervisor
-state changes and motors on/off.
-
-``faults.json``: injected fault events that reached the host, by kind (``{"tcp_rst": 1,
-"frames_jpeg_truncate": 4, "log_packets_short": 12, ...}``; see ``firmware_stubs.server``).
-"""
+"""Adapter. The emulator's ground truth (``frames.parquet``, ``samples.parquet``, ``faults.json``;
+with ``--pilot remote`` trajectory, setpoints, events); times in simulated ns since the reset
+pulse; read only by tests and benchmarks."""
 
 from __future__ import annotations
 

@@ -1,19 +1,6 @@
-"""Pure. The Himax HM01B0 camera of the AI-deck: 324×244 8-bit grayscale, rendered by ray casting.
-
-One horizontal ray per image column (80° horizontal field of view, f = 193 px, optical axis
-level with the horizon, so the centre row looks exactly where the front ToF looks); the two
-nearest surfaces per column are painted far to near over the floor / ceiling / sky, so boxes
-and people in front of walls occlude them and walls show above shorter things.
-
-Then what makes Himax pictures hard: auto exposure that lags the scene by a few frames
-(exposure 0.5–30 ms plus analog gain, so dark scenes stay dark and noisy and bright ones clip),
-vignetting, shot / read / row noise and column fixed-pattern noise, horizontal motion blur
-proportional to yaw rate × exposure time, and a low-dynamic-range response curve.
-
-Worked numbers: a surface 1 m ahead of a drone flying at 1.0 m spans rows from
-``cy - 193·(h_top - 1.0)/1.0`` to ``cy + 193`` (clipped), i.e. a 2 m tall panel fills the whole
-image height at 1 m.
-"""
+"""Pure. The AI-deck's Himax HM01B0: 324×244 8-bit grayscale ray cast one column at a time (80°
+horizontal field of view, f = 193 px, centre row level with the ToF), with AE lag, noise,
+vignetting and yaw motion blur."""
 
 from __future__ import annotations
 

@@ -1,10 +1,5 @@
-"""Pure. One emulated Crazyflie 2.1 + AI-deck in one world: flight, ToF, camera and GPIO clock.
-
-Both MCUs observe this one object: the STM32 samples :meth:`Drone.log_values` and
-:meth:`Drone.stm32_tick`, the GAP8 captures with :attr:`Drone.camera` at :meth:`Drone.pose_at`.
-Each part draws from its own RNG stream spawned from ``(scenario, seed)``, so how often one
-part is asked (e.g. how many log blocks a client starts) never changes what another produces.
-"""
+"""Pure. One emulated Crazyflie 2.1 + AI-deck in one world (flight, ToF, camera, GPIO clock) that
+both MCUs observe; each part draws from its own RNG stream spawned from ``(scenario, seed)``."""
 
 from __future__ import annotations
 

@@ -1,17 +1,5 @@
-"""Pure. The scripted human pilot and the drone's dynamics, stepped at 100 Hz.
-
-The pilot follows a *racing line* (the centreline shifted sideways around planned obstacles),
-with pure pursuit; its gamepad yaw axis is in [-1, 1], with a dead zone (|axis| < 0.12 → exactly
-0, so most straight flight has a yaw-rate label of exactly 0) and 8-bit quantisation; full stick
-is 90 deg/s, left positive. It reacts to pedestrians (steers around them, or stands still until
-they pass, per the scenario's behaviour), stops in front of planned obstacles in ``stand_still``
-scenarios, and at the end of the corridor turns around on the spot (full stick) and flies back.
-
-Dynamics: a unicycle with first-order lag on forward speed (τ = 0.35 s) and yaw rate (τ = 0.12 s).
-
-Time: ``t_ns`` is simulated ns since the GPIO reset pulse (tick 0). Before it the drone hovers at
-the start. Everything is deterministic from the floor plan and the ``rng``.
-"""
+"""Pure. The scripted pilot (pure pursuit of a racing line, gamepad yaw with a 0.12 dead zone, full
+stick 90 deg/s, left positive) and unicycle dynamics (τ 0.35 s speed, 0.12 s yaw) at 100 Hz."""
 
 from __future__ import annotations
 

@@ -1,14 +1,5 @@
-"""Pure. The drone flown from the link: the STM32's flight control over flow-deck hover dynamics.
-
-Stepped at 100 Hz; step ``k`` (at ``k · 10 ms``) sees every packet that arrived before it, so
-the flight is a function of (floor plan, rng, packets with their arrival times). First-order
-responses from the firmware's PID gains (platform_defaults_cf2.h): velocity τ 0.25 s (PID_VEL_KP
-25°/(m/s): g·25° per m/s ≈ 4.3 /s), acceleration ≤ g·tan 20° (PID_VEL_ROLL_MAX); yaw rate τ
-0.17 s (PID_YAW_KP 6 /s); height: vz = 2·(z_sp − z) (PID_POS_Z_KP), |vz| ≤ 1 m/s, τ 0.1 s.
-Attitude setpoints tilt the thrust (a = g·tan angle, drag 0.35 /s); raw thrust lifts against
-a 36 000 hover thrust. Touching a surface (clearance < 0.1 m) or the ceiling is a crash: the
-drone tumbles, drops and lies upside down on the floor until the supervisor cuts the motors.
-"""
+"""Pure. The drone flown from the link: the STM32's flight control over first-order hover dynamics
+from the cf2 PID defaults, stepped at 100 Hz; step ``k`` sees the packets that arrived before it."""
 
 from __future__ import annotations
 

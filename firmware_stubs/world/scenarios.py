@@ -1,12 +1,5 @@
-"""Pure. The named scenarios: floor plans covering the dataset's metadata axes.
-
-A scenario is a builder ``(rng) -> FloorPlan``: the world (walls, obstacles, pedestrians, light),
-the centreline the pilot follows, the planned obstacles and the acquisition characteristics
-(``schemas.acquisition``). The same (scenario, seed) always gives the same plan.
-
-``u-turn`` is the paper's in-field test: a 2 m wide U-shaped corridor, two straight segments
-joined by a 180° turn, four obstacles 1 m wide leaning on alternating walls.
-"""
+"""Pure. The named scenarios: ``(rng) -> FloorPlan`` builders (world, centreline, planned obstacles,
+acquisition characteristics) covering the dataset's metadata axes; ``u-turn`` is the paper's."""
 
 from __future__ import annotations
 

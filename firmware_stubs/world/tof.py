@@ -1,15 +1,5 @@
-"""Pure. The front VL53L1x time-of-flight sensor of the Multi-ranger deck.
-
-Updates every 50 ms (the paper's firmware: lite ranging, long mode, 50 ms timing budget = 20 Hz),
-measuring the horizontal distance along the heading at the drone's height. Range 0–4 m; noise
-σ = 4 mm + 0.6 % of the distance. Status codes as the driver reports them
-(``schemas.wire``): 0 valid; 4 out of range beyond 4 m (reported as 4000 mm); 2 signal fail,
-increasingly likely beyond 3 m; 1 sigma fail on ~1 % of readings (noisier value). The 100 Hz log
-samples the last update (sample-and-hold): :meth:`Tof.reading_at`.
-
-Update ``k`` happens at ``t = k · 50 ms`` (``t_ns`` since the reset pulse); its noise comes from
-an RNG seeded by ``(seed, k)``, so readings do not depend on who asks, when or how often.
-"""
+"""Pure. The front VL53L1x: 20 Hz updates (``k · 50 ms``) sampled-and-held by the 100 Hz log;
+0–4 m, σ = 4 mm + 0.6 %, the driver's status codes; each update's noise seeded by ``(seed, k)``."""
 
 from __future__ import annotations
 

@@ -1,17 +1,5 @@
-"""Pure. The simulated world: a 2-D floor plan of vertical surfaces, and ray casting against it.
-
-Everything the drone can see or hit is a vertical rectangle standing on the floor, given by its
-footprint segment ``(x1, y1) -> (x2, y2)`` in metres and its height. Walls are tall (they reach
-the ceiling, or are building facades outdoors); obstacles (boxes, 1 m wide panels) and
-pedestrians are shorter but always taller than the highest flight (1.5 m), so the front ToF,
-which looks horizontally at the drone's height, sees exactly what the image centre row sees.
-
-Pedestrians move: their footprints are a function of time (:meth:`World.surfaces_at`), so a
-world is an immutable description and ``surfaces_at(t_ns)`` is a pure function of it.
-
-Worked numbers: a ray from (0, 0) along +x against a wall segment (2, -1) -> (2, 1) hits at
-distance 2.0 m with texture coordinate u = 1.0 m (distance from the segment's first end).
-"""
+"""Pure. The simulated world: vertical rectangles on the floor (footprint segment in m, height),
+pedestrians moving with time (:meth:`World.surfaces_at`), and ray casting against them."""
 
 from __future__ import annotations
 
