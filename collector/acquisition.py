@@ -1,10 +1,5 @@
-"""Adapter. One acquisition on a :class:`~collector.live.LiveLink`: a crash-safe MCAP from
-:meth:`Acquisition.start` to :meth:`Acquisition.finish` (``.mcap.part``, then a rename).
-
-It is a link subscriber: it writes on the dispatching thread and never raises there (a disk
-error stops the writing and is kept in :attr:`Acquisition.error` for the owner). Counters in
-``recording_stats`` are this acquisition's (the link's counters at start subtracted).
-"""
+"""Adapter. One acquisition on a :class:`~collector.live.LiveLink`: a crash-safe MCAP
+(``.mcap.part``, then a rename); a link subscriber that never raises on the dispatching thread."""
 
 from __future__ import annotations
 

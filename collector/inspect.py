@@ -1,10 +1,5 @@
-"""Adapter. What an MCAP file holds (``dronet-collect inspect``): any MCAP file, ours or not.
-
-Reads every message once in file order (so it also works on files without a summary), never
-decoding payloads except our own ``/camera/frame`` statuses, ``/collector/log`` levels and the
-STM32's ``supervisor.info`` (``/stm32/flight``: the drone crashed, or locked), which are the
-recording's anomalies.
-"""
+"""Adapter. What an MCAP file holds (``dronet-collect inspect``), ours or not: every message read
+once in file order; only our frame statuses, log levels and supervisor info are decoded."""
 
 from __future__ import annotations
 

@@ -1,10 +1,5 @@
-"""Adapter. One live link to the drone (radio + camera, up for a whole session) whose decoded
-frames, log samples and link events go, in arrival order, to every subscriber.
-
-Subscribers run on the dispatching thread and must not block it (the MCAP acquisition writes,
-a console only copies into bounded buffers). After :meth:`LiveLink.unsubscribe` returns, the
-subscriber gets nothing more, so the caller may finish it on its own thread.
-"""
+"""Adapter. One live link to the drone (radio + camera, up for a session) whose frames, log samples
+and link events go in arrival order to every subscriber, on the dispatching thread."""
 
 from __future__ import annotations
 

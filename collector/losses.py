@@ -1,9 +1,5 @@
-"""Pure. What a salvaged recording lost, per topic, judged on its own records.
-
-Evidence: per-channel sequence numbers (gaps), ``/camera/frame`` records whose image is missing
-(a held-back image chunk cut), and the message indexes after a chunk that failed its CRC; a cut
-file also loses, on every topic, whatever was logged after its last kept message (the tail).
-"""
+"""Pure. What a salvaged recording lost, per topic, judged on its own records (sequence gaps, frames
+without images, indexes after a bad chunk, the tail after the last kept message)."""
 
 from __future__ import annotations
 

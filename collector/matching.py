@@ -1,11 +1,5 @@
-"""Pure. The seam between the recorder and an online matcher (``collector.sync`` plugs in here).
-
-The recorder calls the matcher with every state sample and every camera frame, in arrival
-order, and writes whatever :class:`MatchMessage` it returns on ``/sync/match``
-(``schemas/json/SyncMatch.json``). At the end it calls ``finish`` (last matches) and writes
-``metadata()`` as the ``sync`` metadata record. With no matcher the raw channels are complete on
-their own and ``dronet-collect resync`` can add the matches later.
-"""
+"""Pure. The seam between the recorder and an online matcher: every sample and frame in arrival
+order, :class:`MatchMessage` out on ``/sync/match``, ``metadata()`` as the ``sync`` record."""
 
 from __future__ import annotations
 

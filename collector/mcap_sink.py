@@ -1,21 +1,5 @@
-"""Adapter. Crash-safe MCAP writing: a ``.mcap.part`` file, small zstd chunks, then a rename.
-
-A chunk is closed (compressed, indexed, written and flushed to the OS) when it holds
-``chunk_size_bytes`` or when ``flush_interval_ns`` has passed since the last one, whichever comes
-first, so a ``kill -9`` loses at most the chunk in progress: at most ``flush_interval_ns`` of
-data (0.5 s by default, well inside DESIGN §4's 2 s).
-
-The camera images go into chunks of their own (``OWN_CHUNK_TOPICS``): they are held back until
-the next flush and then written as one run right after the other channels' chunk is closed, so
-every flush writes one chunk of small messages and one of images. A reader that wants the state
-log, the frame table or ``/sync/match`` skips the image chunks through the chunk index without
-decompressing them, and the image reader skips the others. Chunks of the two kinds overlap in
-time, which MCAP allows (the indexed readers, Foxglove's included, merge them by log time).
-
-``dronet-collect recover`` salvages every complete chunk of such a file. ``finish`` writes the
-summary (all indexes, statistics, CRCs), flushes, fsyncs and renames ``<name>.mcap.part`` to
-``<name>.mcap``.
-"""
+"""Adapter. Crash-safe MCAP writing: a ``.mcap.part`` file, zstd chunks closed when full or
+``flush_interval_ns`` old (images in chunks of their own), summary, fsync and rename at the end."""
 
 from __future__ import annotations
 

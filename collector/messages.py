@@ -1,10 +1,5 @@
-"""Pure. The bytes of every message the recorder writes (DESIGN §4, MCAP contract).
-
-Foxglove's well-known schemas are protobuf (``foxglove-schemas-protobuf``); ours are JSON
-(``schemas/json``). Foxglove ``timestamp`` fields carry the host receive time, the same clock
-as the MCAP ``log_time``, so Foxglove's panels line up across topics. Host times in JSON are
-``{"sec", "nsec"}`` objects (``schemas.json_time``): ns since the Unix epoch exceed 2^53.
-"""
+"""Pure. The bytes of every message the recorder writes: Foxglove's protobuf schemas and our JSON
+(``schemas/json``); ``timestamp`` fields = host receive time (the ``log_time`` clock)."""
 
 from __future__ import annotations
 

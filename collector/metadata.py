@@ -1,10 +1,5 @@
-"""Pure. The metadata records of a recording from ``--meta KEY=VALUE`` and ``--meta-file F.toml``.
-
-A plain key is an acquisition characteristic (``--meta light=dark``); ``record.key`` targets
-another record (``--meta emulator.seed=7``). The TOML file holds the same: top-level keys and
-an ``[acquisition]`` table are characteristics, other tables are records. Options override the
-file. Characteristics are validated (``schemas.acquisition``) so a typo fails before the flight.
-"""
+"""Pure. A recording's metadata records from ``--meta KEY=VALUE`` (``record.key`` for another
+record) and ``--meta-file F.toml``; options override the file, characteristics are validated."""
 
 from __future__ import annotations
 

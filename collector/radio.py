@@ -1,21 +1,5 @@
-"""Adapter. The STM32 side: real cflib over any URI it accepts (``udp://`` emulator, ``radio://``).
-
-cflib has no connect timeout over UDP (``SyncCrazyflie.open_link`` waits for ever on a silent
-peer, ``docs/protocols.md`` §3), so this client uses the asynchronous
-``Crazyflie`` API and waits for ``connected`` with its own deadline, retrying refused attempts
-until then. Once connected it starts one ``LogConfig`` per :data:`schemas.wire.LOG_BLOCKS`
-entry and hands every packet to ``on_sample`` (on cflib's single callback thread: keep it
-quick). A supervisor thread watches the link: cflib's ``connection_lost`` (ICMP refused,
-detected within ~0.1 s thanks to the 10 Hz pings) or ``stall_timeout_s`` without any log packet
-count as a loss; it then closes the link and reconnects with exponential backoff. Every link is
-closed with ``close_link`` (cflib's ping thread is not a daemon: a forgotten link keeps the
-process alive).
-
-cflib drops a LOGDATA packet it cannot decode (shorter than its block, or of a block it does not
-know) with a log record only, which this module silences; so a raw LOGDATA callback checks each
-packet against the started blocks first (:func:`check_log_packet`): every bad packet counts in
-``bad_packets`` and, for the first BAD_PACKET_LINES (then every 100th), an ``anomaly:`` line.
-"""
+"""Adapter. The STM32 side: real cflib over any URI (``udp://`` emulator, ``radio://``) with its own
+connect deadline, one ``LogConfig`` per log block, link supervision and reconnect with backoff."""
 
 from __future__ import annotations
 

@@ -1,12 +1,5 @@
-"""Adapter. ``dronet-collect record``: radio + camera -> one crash-safe MCAP per acquisition.
-
-Threads: cflib's callback thread (log packets) and the camera thread (decoded frames) put events
-on one queue; the calling thread alone writes the MCAP (no lock around the writer), runs the
-online matcher seam (:mod:`collector.matching`), and draws the progress. It stops on
-``--duration``, SIGINT or SIGTERM and then finishes the file cleanly: last matches, the ``sync``
-metadata, the summary, ``fsync``, rename ``.mcap.part`` -> ``.mcap``. A ``kill -9`` leaves the
-``.part`` file with every chunk closed so far (at most ``flush_interval_ns`` old).
-"""
+"""Adapter. ``dronet-collect record``: radio + camera -> one crash-safe MCAP per acquisition; one
+thread writes, matches and draws progress; stops on duration, SIGINT or SIGTERM, cleanly."""
 
 from __future__ import annotations
 

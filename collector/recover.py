@@ -1,13 +1,5 @@
-"""Adapter. Salvage a truncated or damaged MCAP file into a complete one (``recover``).
-
-The Python ``mcap`` library has no recover. MCAP records are framed as ``opcode u8, length
-u64, body``, so the file is first walked frame by frame (headers only) to find where the last
-complete record ends; the mcap ``StreamReader`` then reads the records up to there, in order.
-Every chunk is decompressed and CRC-checked on its own: a damaged chunk is dropped and counted,
-and reading goes on with the next record, because the framing around it is intact. Schemas,
-channels, messages, metadata and attachments are rewritten into a new file with all indexes and
-a summary; the output is then re-opened with CRC validation and its messages counted.
-"""
+"""Adapter. ``recover``: a truncated or damaged MCAP salvaged into a complete one (records up to the
+last complete one, bad chunks dropped and counted), re-read with CRCs and counted."""
 
 from __future__ import annotations
 

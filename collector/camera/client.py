@@ -1,18 +1,5 @@
-"""Adapter. The AI-deck side: a TCP client of the frame stream, ``tcp://HOST:PORT``.
-
-Bytes go into one :class:`~collector.camera.stream.StreamDecoder` for the whole acquisition (it
-keeps the learned JPEG header, the frame sequence and the tick history across connections).
-A peer close, a socket error, or ``stall_timeout_s`` without a byte (the pulp-dronet receiver
-died silently on both, aideck-stream.md §4 row 6) ends the connection: the frame in progress is
-reported truncated and the client reconnects with exponential backoff until ``close()``.
-
-Two threads: ``camera`` only receives and stamps each ``recv`` with the host clock;
-``camera-decode`` feeds the decoder (which walks every frame's Huffman codes and decodes it), so
-decoding does not delay the host timestamps the sync stage fits its clock line to.
-
-Decoder anomalies that come with no frame to carry them (a lost footer, bytes without any
-header) are reported here, one ``/collector/log`` warning per counted event.
-"""
+"""Adapter. The AI-deck's frame stream over TCP (``tcp://HOST:PORT``) into one stream decoder per
+acquisition: a receiving thread stamps each ``recv``, a decoding thread decodes; reconnects."""
 
 from __future__ import annotations
 

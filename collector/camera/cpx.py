@@ -1,8 +1,5 @@
-"""Pure. Decoder of Bitcraze's CPX image stream (``docs/protocols.md`` §5): bytes in, frames out.
-
-Frames are counted in bytes from each 0xBC image header (LP is set on every chunk); no tick, so
-every frame is ``tickless``. Status and counters mean what they mean for the pulp-dronet stream.
-"""
+"""Pure. Decoder of Bitcraze's CPX image stream (``docs/protocols.md`` §5): frames counted in bytes
+from each 0xBC image header, all ``tickless``; statuses and counters as for the pulp stream."""
 
 from __future__ import annotations
 

@@ -1,38 +1,5 @@
-"""Pure. Decoder of the AI-deck (pulp-dronet frame streamer) TCP byte stream: bytes in, frames out.
-
-The stream carries no framing of its own (``docs/protocols.md`` §1.4). Per frame
-the NINA forwards the JPEG entropy data in chunks of 765–1024 B, the footer ``FF D9``, the final
-chunk followed by the u64 LE GPIO tick, then the constant 306-byte JPEG header (SOI … SOS) that
-belongs to the *next* frame::
-
-    order A (NINA <= 2020-12):  HDR | E[0] .. E[n-2] | FF D9 | E[n-1] ‖ TS | HDR | ...
-    order B (NINA >= 2021-03):  HDR | E[0] .. E[n-1] ‖ TS | FF D9 | HDR | ...
-
-The first frame after a GAP8 boot has no header in front of it (the header is only sent after a
-final chunk). The decoder therefore uses the *header* as the frame delimiter: a header is an
-``FF D8`` followed by well-formed JPEG marker segments up to and including SOS. Entropy data
-never holds ``FF`` followed by anything but ``00`` (byte stuffing, no restart markers), so an
-``FF D8`` that does not start such a header can only come from a tick trailer: that is a
-*phantom SOI* (``tick & 0xFFFF == 0xD8FF`` gives ``FF D8`` on the wire, once per 65 536 ticks),
-counted and skipped. The body between two headers is ``entropy + footer + tick`` in one of the
-two orders: order B when the body ends with ``FF D9``, order A when the ``FF D9`` sits before
-the last chunk. The JPEG is rebuilt by concatenation only (header + entropy + ``FF D9``): the
-bytes the GAP8 encoded, never re-encoded.
-
-All bytes are kept in one carry-over buffer across ``feed`` calls, so a marker split between two
-``recv`` results is found like any other (the pulp-dronet receiver searched each ``recv(512)``
-on its own and merged frames when ``FF``|``D8`` straddled a read).
-
-Every frame's entropy data is walked with the header's Huffman tables (``check``, in C:
-~0.1 ms a frame): OpenCV "decodes" a truncated scan (an overflowed encoder buffer, §3b), a
-fragment or two merged frames without a word. A truncated frame whose tick made a gap or a new
-epoch does not teach the tick history (its trailer may be entropy bytes: a GAP8 reset
-mid-frame). A body with no ``FF D9`` (a lost footer write) is rebuilt all the same and counted
-(``no_footer``). A body that grows to RUNAWAY_FACTOR typical frames (at least
-MIN_RUNAWAY_BYTES) without a header means the headers are gone (a NINA restarted without its
-GAP8 sends a wrong one): its bytes are discarded and counted (``no_header``), then the search
-goes on.
-"""
+"""Pure. Decoder of the AI-deck TCP byte stream (``docs/protocols.md``): bytes and host ns in,
+frames and counters out; the header is the frame delimiter, JPEGs rebuilt byte for byte."""
 
 from __future__ import annotations
 

@@ -1,14 +1,5 @@
-"""Pure. The autopilot: flies the way a pilot does, from what the drone senses.
-
-It keeps the last few seconds of front ToF hits as points in the flow deck's odometry frame (a
-short-lived map a sweep of the ranger paints), marks bearings the camera sees as dark (in these
-worlds obstacles are dark, walls light) and, ``update_hz`` times a second, scores headings by
-the free travel they offer (a ray against the hit points, inflated by ``clear_radius_m``;
-bearings never looked at count as ``unknown_free_m``), minus a cost per radian of turn. Cruise:
-forward towards the best heading, weaving ``weave_deg`` so the ranger sweeps the way ahead. Turn:
-when the way ahead is shut, stop and yaw towards the best heading (round a corner, back along a
-dead end). Angles in rad, + = left (CCW); outputs are stick axes in [-1, 1].
-"""
+"""Pure. The autopilot: from ToF hits (a short-lived map) and dark bearings it scores headings by
+free travel minus turn cost, cruises weaving or stops and turns; rad, + = left, sticks ±1."""
 
 from __future__ import annotations
 

@@ -1,10 +1,5 @@
-"""Adapter. The autopilot as a pilot source: the recorder's log samples and camera frames in
-(:meth:`AutopilotSource.observe_sample`, :meth:`observe_frame`), stick axes out.
-
-It arms and takes off by itself once the link is up, then flies :class:`AutopilotPolicy`'s
-sticks through a gamepad's dead zone and 8-bit steps. Its clock is the drone's: host monotonic
-time × ``time_scale``. On a real drone this is a test mode (the CLI says so).
-"""
+"""Adapter. The autopilot as a pilot source: log samples and frames in, stick axes out (through a
+gamepad's dead zone and 8-bit steps); arms and takes off itself; clock = host monotonic × scale."""
 
 from __future__ import annotations
 

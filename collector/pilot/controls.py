@@ -1,9 +1,5 @@
-"""Pure. What a pilot gives (sticks and buttons) and what the drone is sent (setpoints, arming).
-
-Stick axes are normalised to [-1, 1] in the drone's frame after mapping: ``yaw`` + = turn left
-(counter-clockwise, as the firmware's ``attitudeRate.yaw`` and ``ctrltarget.yaw``), ``pitch`` + =
-forward, ``roll`` + = left, ``thrust`` + = up. Setpoint units: m/s, m, deg, deg/s, raw thrust.
-"""
+"""Pure. What a pilot gives (sticks in [-1, 1]: ``yaw`` + = left, ``pitch`` + = forward, ``roll``
++ = left, ``thrust`` + = up; buttons) and what the drone is sent (m/s, m, deg, deg/s, thrust)."""
 
 from __future__ import annotations
 

@@ -1,10 +1,5 @@
-"""Adapter. Gamepads through SDL2 (``pysdl2`` + the ``pysdl2-dll`` binaries; joystick subsystem
-only, so it runs headless): discovery, raw readings, and :class:`GamepadPilot`, the pilot source.
-
-Every SDL call of a :class:`GamepadPilot` happens on its own thread, which polls at ``poll_hz``.
-An unplugged pad reads ``connected=False`` (the safety layer hovers, then lands) until a pad that
-matches the mapping is plugged in again.
-"""
+"""Adapter. Gamepads through SDL2 (joystick subsystem only, headless): discovery, raw readings and
+:class:`GamepadPilot`, polled on its own thread; an unplugged pad reads ``connected=False``."""
 
 from __future__ import annotations
 

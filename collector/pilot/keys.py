@@ -1,10 +1,5 @@
-"""Pure. Keyboard flying: which held keys mean which stick and button.
-
-Keys are canonical names: lowercase letters, digits, ``"space"``, ``"up"``/``"down"``/``"left"``/
-``"right"`` and ``"shift"`` (browser ``KeyboardEvent.key`` values go through
-:func:`canonical_key`). A held movement key is a partial stick (:data:`KEY_STICK`); with shift
-it is full stick. Kill: space (or ``k``), always.
-"""
+"""Pure. Keyboard flying: canonical key names (:func:`canonical_key`) to sticks and buttons; a held
+key is a partial stick, with shift full; kill is space (or ``k``), always."""
 
 from __future__ import annotations
 

@@ -1,13 +1,5 @@
-"""Adapter. The setpoint loop: one thread that reads the pilot source, steps the safety state
-machine and sends the commands through cflib's ``Commander`` at a steady rate.
-
-Rate: 100 Hz, cfclient's (``INPUT_READ_PERIOD = 0.01`` s in its input layer), on absolute
-deadlines (a late period is sent at once and the next one stays on the grid; periods missed by
-more than one are skipped, never sent in a burst). Under an emulator at ``--time-scale K`` the
-period is 10 ms / K, so the drone still sees 100 Hz of its own time. Stopping (Ctrl-C, SIGTERM,
-recorder exit) kills: stop setpoints for ``kill_stop_s``, then notify-stop and a disarm; a crash
-inside the loop does the same from a fallback path and says so on ``/collector/log``.
-"""
+"""Adapter. The setpoint loop: one thread reads the pilot source, steps the safety machine and sends
+through cflib's ``Commander`` at 100 Hz of drone time on absolute deadlines; stopping kills."""
 
 from __future__ import annotations
 

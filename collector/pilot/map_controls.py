@@ -1,9 +1,5 @@
-"""Adapter. ``dronet-collect map-controls``: map a new gamepad by moving each stick when asked.
-
-Each prompt waits for one input to move well away from where it rests (an axis by more than
-``MOVE``, or a new button) and then to come back; the direction it moved sets the inversion, so
-the written file flies the drone the way the prompts say. The TOML is written atomically.
-"""
+"""Adapter. ``dronet-collect map-controls``: a new gamepad mapped by moving each stick when asked
+(the direction sets the inversion); the TOML is written atomically."""
 
 from __future__ import annotations
 

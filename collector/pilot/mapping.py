@@ -1,10 +1,6 @@
-"""Pure. The pilot mapping: which stick is which axis, how it is shaped, and the flight limits.
-
-An axis reading in [-1, 1] is inverted if asked, cut by the dead zone (``|v| <= dead_zone`` → 0,
-the rest rescaled so full stick stays 1), curved by expo (``(1 - e)·x + e·x³``) and then scaled
-by the flight limits (full yaw stick = ``max_yaw_rate_dps``, 90 deg/s by default: the label's
-yaw_rate 1.0). Mappings live in TOML (``--pilot-config``; ``map-controls`` writes them).
-"""
+"""Pure. The pilot mapping: which stick is which axis, inversion, dead zone, expo
+``(1 - e)·x + e·x³`` and the flight limits (full yaw stick = ``max_yaw_rate_dps``, default 90 =
+yaw_rate 1.0); mappings live in TOML."""
 
 from __future__ import annotations
 

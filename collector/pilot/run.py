@@ -1,10 +1,5 @@
-"""Adapter. The pilot of one recording: the chosen source, the safety state machine and the
-setpoint loop over the recorder's radio link (``record --pilot gamepad|keyboard|autopilot``).
-
-:meth:`PilotRun.prepare` opens the source before any link (no gamepad, no terminal: the
-recording fails at once); :meth:`start` begins sending once the radio is connected;
-:meth:`request_stop` (signal handlers: never blocks) and :meth:`stop` kill.
-"""
+"""Adapter. The pilot of one recording (``record --pilot``): the source opened before any link, the
+safety machine and setpoint loop started once the radio is up; :meth:`request_stop` never blocks."""
 
 from __future__ import annotations
 

@@ -1,12 +1,5 @@
-"""Pure. The flight phase and the setpoints it sends: one call per control period.
-
-Phases: disarmed → armed → taking off → flying → landing → landed; killed is terminal until a
-new arm. A kill (button, or :meth:`FlightSafety.kill` on Ctrl-C, SIGTERM, recorder exit, a crash
-of the pilot loop) sends stop setpoints for ``kill_stop_s``, then notify-setpoint-stop and a
-disarm. A lost input device mid-flight hovers ``hover_before_land_s``, then lands, and never
-flies on; a lost radio link disarms (a reconnect never resumes flying without a new arm).
-Every transition that leaves a flying drone without setpoints is an event.
-"""
+"""Pure. The flight phase (disarmed → armed → taking off → flying → landing → landed; killed) and
+the setpoints it sends, one call per control period; every setpoint-less transition is an event."""
 
 from __future__ import annotations
 

@@ -1,10 +1,5 @@
-"""Adapter. Pilot sources the setpoint loop reads: the :class:`PilotSource` seam, browser-fed
-keys (:class:`KeySource`) and the terminal keyboard (:class:`TerminalKeyboard`, raw tty).
-
-A terminal sends a character on the press and then only auto-repeats, so "held" is approximated:
-a key counts as held for ``first_hold_s`` after its first character (longer than the usual
-auto-repeat delay) and ``repeat_hold_s`` after each repeat.
-"""
+"""Adapter. Pilot sources: the :class:`PilotSource` seam, browser-fed keys (:class:`KeySource`) and
+the terminal keyboard (:class:`TerminalKeyboard`: raw tty, "held" from auto-repeat timing)."""
 
 from __future__ import annotations
 

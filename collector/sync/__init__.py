@@ -1,8 +1,5 @@
-"""Facade of the sync stage: the GPIO-tick clock model and the frame-to-state matcher.
-
-``synchronise`` (a whole recording) and ``SyncEngine`` (online, in the recorder) give identical
-matches; the data types live in :mod:`collector.sync.model`.
-"""
+"""Facade of the sync stage: the GPIO-tick clock model and the frame-to-state matcher;
+``synchronise`` (a whole recording) and ``SyncEngine`` (online) give identical matches."""
 
 from collector.sync.engine import SyncEngine
 from collector.sync.model import (

@@ -1,13 +1,5 @@
-"""Pure. The latency stage of the sync engine: latch − mid-exposure per frame, from the recording.
-
-Over a bounded calibration window (the first ``latency_pairs`` turning frame pairs among the first
-``latency_window_frames`` frames) the model is fitted once and then frozen, so online and offline
-give the same per-frame latencies: the frames' measured stream spans (a robust line of encode +
-transfer span against JPEG size) plus readout plus half of each frame's exposure, reconstructed
-from image brightness (:mod:`collector.sync.exposure`); for recordings without spans, image
-motion against yaw (:mod:`collector.sync.latency`) when that fit is confident; else the prior.
-``SyncConfig.latency_ns`` (a calibrated drone) bypasses all of it.
-"""
+"""Pure. The sync engine's latency stage (latch − mid-exposure per frame): fitted once over a
+bounded calibration window, then frozen, so online and offline agree; ``latency_ns`` bypasses it."""
 
 from __future__ import annotations
 

@@ -1,17 +1,5 @@
-"""Pure. The GPIO-tick clock model: 24-bit unwrap, epochs, tick→device-ns fit, sub-tick refinement.
-
-Device time is int ns since tick 0 of an epoch. A tick is one GPIO toggle of the GAP8, nominally
-15 ms (``protocols/aideck-stream.md`` §2); both MCUs count the same edges, so ticks are a shared
-clock whose period drifts (GAP8 oscillator, ppm) and stretches (re-arm jitter while JPEG encoding
-holds the FC). The host receive time of each message is a second, noisy, but *continuous* clock:
-a robust local line ``host_ns = a + b·tick`` per segment of ticks turns ticks into ns, and the
-host time of each message places it inside its 15 ms tick (a truncated-normal posterior mean: the
-tick interval is the prior, host time the likelihood, its jitter estimated from the data).
-
-Worked numbers: with 1 ms host jitter a log sample's time is known to ~1 ms instead of the
-±7.5 ms of its tick; with 20 ms jitter (a loaded host, or ``--time-scale 20``) the estimate falls
-back to the middle of the tick and the error is the tick's ±7.5 ms, never worse.
-"""
+"""Pure. The GPIO-tick clock model: the one 24-bit unwrap and epoch rule, tick→device-ns fit,
+sub-tick placement from host times; device time is int ns since tick 0 of an epoch."""
 
 from __future__ import annotations
 

@@ -1,31 +1,5 @@
-"""Pure. Synchronising camera frames with the STM32 state stream on the GPIO tick clock.
-
-Every image gets the drone's state at its *estimated exposure time* (``/sync/match``,
-``schemas/json/SyncMatch.json``). The anchor, pulp-dronet's ``dataset_post_processing.py``, takes
-``argmin |state_tick − image_tick|`` per image: a 15 ms quantum, no gap limit, blind to epochs and
-to the trailer tick being latched *after* encoding. Here, per epoch:
-
-1. ticks are unwrapped and split into epochs causally (:mod:`collector.sync.clock`);
-2. each segment of ticks gets a robust local tick→host line, which places every log sample and
-   frame inside its tick from its host receive time, and snaps log samples onto their block's
-   10 ms STM32 schedule (:mod:`collector.sync.segment`, run per epoch by
-   :mod:`collector.sync.epoch`);
-3. the image latency (latch − mid-exposure) is estimated from the recording
-   (:mod:`collector.sync.calibrate`: image motion against yaw, :mod:`collector.sync.latency`, or
-   the measured stream span plus half the exposure reconstructed from image brightness,
-   :mod:`collector.sync.exposure`), or configured;
-4. each exposure is matched to the nearest state within ``max_gap_ns``
-   (:mod:`collector.sync.match`); continuous values are interpolated, discrete ones are taken
-   from the nearest sample.
-
-This module is the orchestration (:class:`SyncEngine`, :func:`synchronise`); the data types are
-in :mod:`collector.sync.model` and re-exported here.
-
-One engine serves both uses: the recorder pushes messages as they arrive and polls (bounded
-buffers; a message is emitted once the data it depends on is in), ``synchronise`` pushes a whole
-recording and finishes. Every estimate depends only on a bounded window of the data, never on
-arrival timing, so both give identical matches (``tests/collector/test_sync_online.py``).
-"""
+"""Pure. Camera frames matched to the STM32 state at their estimated exposure (``/sync/match``): the
+orchestration (:class:`SyncEngine`, :func:`synchronise`) of clock, latency and match stages."""
 
 from __future__ import annotations
 

@@ -1,12 +1,5 @@
-"""Pure. The clock-model stage of the sync engine: one STM32 epoch's segments, run as data arrives.
-
-Per epoch the log samples are consolidated (sorted by tick, host, block), tick 0's host time is
-fixed from the epoch's first ``anchor_ticks``, and each segment of ``segment_ticks`` is placed by
-:func:`collector.sync.segment.place_segment` once its whole window is in: the samples with ticks
-up to ``window_ticks`` past it, and every frame that could still be consistent with it (the
-camera's watermark has passed the segment's end plus the largest accepted lateness). Waiting on
-data, never on time, is what makes the online engine's answer equal the offline one.
-"""
+"""Pure. The sync engine's clock-model stage: one STM32 epoch's segments, each placed once its whole
+window of data is in (waiting on data, never on time, so online equals offline)."""
 
 from __future__ import annotations
 

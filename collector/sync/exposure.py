@@ -1,20 +1,5 @@
-"""Pure. Each frame's exposure time, reconstructed from image brightness (the camera's AE loop).
-
-Half of the exposure is part of the image-tick latency (the tick is latched after readout and
-encoding; the label belongs to mid-exposure), and the exposure is not on the wire: the GAP8
-protocol is fixed by its firmware. But the auto exposure is a known loop: after each frame it
-multiplies the next exposure by ``(target / mean)^rate``, ``mean`` being the frame's mean linear
-intensity, which the host sees in the decoded image (the sensor's response is ``v = 255·x^(1/γ)``).
-So the *log* exposure of frame n is known up to one constant: the running sum of
-``rate · log(target / mean_k)`` over the frames before it. The constant is anchored by assuming
-the median exposure of the calibration window is the typical indoor exposure (8 ms); a slow leak
-(``leak_frames``) keeps JPEG-induced errors in the means from accumulating over a long flight.
-
-Worked numbers (office-turns, 60 s): in a dark stretch the AE holds the exposure at its 30 ms
-maximum for ~3 s; a fixed 8 ms assumption is then 11 ms short on the latency; the reconstruction
-follows the climb and the descent to within a few ms. Dropped frames still ran the AE: each
-missing frame repeats the last measured step.
-"""
+"""Pure. Each frame's exposure reconstructed from image brightness by replaying the camera's AE loop
+(log exposure up to one constant, anchored at the calibration window's median = 8 ms)."""
 
 from __future__ import annotations
 

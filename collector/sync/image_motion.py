@@ -1,11 +1,5 @@
-"""Pure. Horizontal image motion between consecutive frames, the camera side of latency estimation.
-
-A yaw rotation moves the whole image sideways (≈ 3.7 px per degree for the AI-deck's ~87° wide
-324-px image); forward flight expands it symmetrically and mostly cancels in the mean. We reduce a
-frame to its column profile (mean of the horizontal gradient's magnitude per column, so lighting
-changes and auto-exposure steps matter little) and find the shift between two profiles by 1-D phase
-correlation with a parabolic sub-pixel peak.
-"""
+"""Pure. Horizontal image motion (px) between consecutive frames: column profiles of the gradient
+magnitude, shifted by 1-D phase correlation with a parabolic sub-pixel peak."""
 
 from __future__ import annotations
 

@@ -1,14 +1,5 @@
-"""Pure. Estimating the image-tick latency from the recording: image motion against measured yaw.
-
-The trailer tick is latched when the last JPEG chunk is encoded, after exposure, readout, encoding
-and the Wi-Fi transfer of the earlier chunks (``protocols/aideck-stream.md`` §1.3, §4 row 12).
-A yaw rotation between two exposures shifts the image sideways by ``gain · Δyaw``; for a candidate
-latency L the state stream predicts ``Δyaw(L) = yaw(latch_j − L) − yaw(latch_{j−1} − L)``. The
-latency is the L whose prediction best explains the measured shifts (highest R² of a fit through
-the origin; the gain and its sign are free), refined between grid points by a parabola. This is
-the temporal part of camera–IMU calibration (as Kalibr does with a continuous-time model), reduced
-to one dimension. Worked numbers: 300 turning frame pairs at 10 frame/s pin L to about ±1 ms.
-"""
+"""Pure. The image-tick latency from the recording: the L (ns) whose state-predicted yaw steps best
+explain the measured image shifts (highest R² of a fit through the origin)."""
 
 from __future__ import annotations
 

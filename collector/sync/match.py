@@ -1,12 +1,5 @@
-"""Pure. Vectorised matching of image times to state times, and the ``/sync/match`` message.
-
-``match_nearest`` is the O((N + M) log M) replacement of the anchor's per-image
-``argmin |state_tick − image_tick|`` (pulp-dronet ``dataset_post_processing.py``): one
-``searchsorted`` over the sorted state times, the nearer neighbour, and a maximum gap beyond which
-the frame is flagged unmatched (-1) instead of silently taking a far-away state.
-``match_epoch`` is the engine's matching stage: the placed frames of one STM32 epoch, their
-exposure times (latch − latency), against that epoch's placed state samples.
-"""
+"""Pure. Image times matched to state times (one ``searchsorted``, the nearer neighbour, -1 beyond
+``max_gap_ns``), per epoch, and the ``/sync/match`` message."""
 
 from __future__ import annotations
 

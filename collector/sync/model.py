@@ -1,11 +1,5 @@
-"""Pure. The sync stage's data: configuration, input tables, summary, and the engine's buffers.
-
-``SyncConfig`` holds every setting (device ns unless named otherwise); ``StateTable`` and
-``FrameTable`` are a recording's log blocks and camera frames as :func:`collector.sync.synchronise`
-takes them; ``FrameState`` and ``EpochState`` are what :class:`collector.sync.SyncEngine` buffers
-per frame and per STM32 epoch while the clock model (:mod:`collector.sync.epoch`), the latency
-model (:mod:`collector.sync.calibrate`) and the matcher (:mod:`collector.sync.match`) work on them.
-"""
+"""Pure. The sync stage's data: ``SyncConfig`` (device ns unless named otherwise), the input tables,
+the summary, and the engine's per-frame and per-epoch buffers."""
 
 from __future__ import annotations
 

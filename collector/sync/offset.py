@@ -1,9 +1,5 @@
-"""Pure. The GAP8 − STM32 counter offset of an STM32 epoch, from the host times of both streams.
-
-A frame's *phase* is where its host receive time falls on the STM32 clock line, in ticks past
-its own tick: uniform over one tick plus host jitter and a constant delay difference. Offset =
-round(reference phase − phase after the reboot) (trimmed means); accepted only when unambiguous.
-"""
+"""Pure. The GAP8 − STM32 counter offset of an STM32 epoch from both streams' host-time phases
+(round of the difference of trimmed means), accepted only when unambiguous."""
 
 from __future__ import annotations
 

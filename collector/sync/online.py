@@ -1,10 +1,5 @@
-"""Adapter. The recorder's online matcher (:class:`collector.matching.OnlineMatcher`) over
-:class:`collector.sync.SyncEngine`: decodes each JPEG for its image motion, polls the engine at
-most every 50 ms of host time, and turns matches into ``/sync/match`` messages.
-
-The message's ``log_time`` is the frame's host receive time (as on ``/camera/frame``), its
-``publish_time`` the estimated exposure on the device clock (clipped at 0).
-"""
+"""Adapter. The recorder's online matcher over :class:`collector.sync.SyncEngine`: image motion per
+JPEG, the engine polled at most every 50 ms of host time, matches out as ``/sync/match``."""
 
 from __future__ import annotations
 

@@ -1,8 +1,5 @@
-"""Pure. Sync quality of a recording, for ``inspect``: drift, latency, residuals, unmatched frames.
-
-Built from the ``/sync/match`` messages and the ``sync`` metadata record, so it reports what a
-recording *holds* (online matches, or a ``resync``'s), not what a new run would compute.
-"""
+"""Pure. A recording's sync quality for ``inspect`` (drift, latency, residuals, unmatched frames),
+from what it holds (``/sync/match`` and the ``sync`` record), not from a new run."""
 
 from __future__ import annotations
 

@@ -1,10 +1,5 @@
-"""Adapter. Recordings in and out of the sync stage: MCAP → tables, tables → a resynced MCAP.
-
-``read_recording`` decodes what :func:`collector.sync.synchronise` needs from one acquisition
-(frames with their image motion, every log block, the emulator's time scale); ``write_resynced``
-copies a recording record by record (schemas, channels, messages, attachments, metadata) except
-the ``/sync/match`` channel and the ``sync`` metadata record, which it writes anew, atomically.
-"""
+"""Adapter. Recordings in and out of the sync stage: ``read_recording`` (MCAP → tables) and
+``write_resynced`` (a copy with ``/sync/match`` and the ``sync`` record new, atomically)."""
 
 from __future__ import annotations
 

@@ -1,9 +1,5 @@
-"""Pure. One segment of the clock model: fit ticks to host time in a window, place every message.
-
-The tick axis of an epoch is cut into segments of ``segment_ticks``; segment k is computed from
-the messages whose ticks lie in ``[k·S − W, (k+1)·S + W)`` only (frames: up to the segment's end),
-so an online matcher that waits for that window gets exactly the offline answer.
-"""
+"""Pure. One segment of the clock model: ticks fitted to host time over a bounded window of
+messages, every message placed; the window is what an online matcher waits for."""
 
 from __future__ import annotations
 
