@@ -13,7 +13,14 @@ import typer
 from collector.errors import RecordingError
 from collector.metadata import build_metadata
 from schemas import topics
-from schemas.wire import DEFAULT_CAMERA_URI, DEFAULT_RADIO_URI, REAL_CAMERA_URI, REAL_RADIO_URI
+from schemas.wire import (
+    DEFAULT_CAMERA_URI,
+    DEFAULT_RADIO_URI,
+    REAL_CAMERA_URI,
+    REAL_RADIO_URI,
+    CameraProtocol,
+)
+from schemas.wire import camera_protocol as camera_protocol_of
 
 EXIT_LOST = 3
 
@@ -69,6 +76,13 @@ def record_command(
             exists=True, dir_okay=False, help="Gamepad mapping TOML (`map-controls` writes one)."
         ),
     ] = None,
+    camera_protocol: Annotated[
+        str,
+        typer.Option(
+            help="pulp: the pulp-dronet frame streamer (GPIO tick in every frame); cpx: "
+            "Bitcraze's stock wifi-img-streamer (CPX packets, no tick)."
+        ),
+    ] = "pulp",
 ) -> None:
     """Record one acquisition from the drone (or `emulate`) into OUT/NAME.mcap."""
     from collector.pilot.run import AUTOPILOT_ON_A_DRONE, PilotKind, pilot_settings
@@ -76,6 +90,7 @@ def record_command(
     from collector.session import RecordConfig  # cflib, mcap: only when recording
     from collector.sync.online import recorder_matcher
 
+    protocol = camera_protocol_of(camera_protocol)
     now = dt.datetime.now(dt.UTC)
     stem = name or f"acq-{now:%Y%m%dT%H%M%SZ}"
     if not stem or "/" in stem or stem.startswith("."):
@@ -105,8 +120,12 @@ def record_command(
         connect_timeout_s=connect_timeout,
         metadata=metadata,
         pilot=settings,
+        camera_protocol=protocol,
     )
-    result = record(config, matcher=recorder_matcher(config.blocks, config.metadata))
+    matcher = None  # the tick engine has no tick to match a CPX frame on
+    if protocol is CameraProtocol.PULP:
+        matcher = recorder_matcher(config.blocks, config.metadata)
+    result = record(config, matcher=matcher)
     typer.echo(result.summary_line())
 
 

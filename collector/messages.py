@@ -93,7 +93,7 @@ def to_json(body: Mapping[str, object]) -> bytes:
 def camera_frame(frame: DecodedFrame) -> bytes:
     body: dict[str, object] = {
         "seq": frame.seq,
-        "tick": frame.tick,
+        **({} if frame.tickless else {"tick": frame.tick}),  # a CPX frame has none
         "epoch": frame.epoch,
         "size_bytes": len(frame.jpeg),
         "status": frame.status.value,

@@ -16,6 +16,7 @@ from rich.live import Live
 from rich.text import Text
 
 from collector.camera.client import CameraClient
+from collector.camera.cpx import CpxDecoder
 from collector.camera.frame import DecodedFrame, DecoderCounters, FrameStatus
 from collector.errors import RecordingError
 from collector.matching import OnlineMatcher
@@ -31,6 +32,7 @@ from collector.session import (
     collector_metadata,
 )
 from schemas import topics
+from schemas.wire import CameraProtocol
 
 _SIGNAL_NAMES = {signal.SIGINT: "Ctrl-C (SIGINT)", signal.SIGTERM: "SIGTERM"}
 
@@ -127,6 +129,7 @@ def record(
         on_event=on_event,
         connect_timeout_s=config.connect_timeout_s,
         stall_timeout_s=config.stall_timeout_s,
+        decoder=CpxDecoder() if config.camera_protocol is CameraProtocol.CPX else None,
     )
     pilot = None
     if config.pilot is not None and config.pilot.kind is not PilotKind.NONE:

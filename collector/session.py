@@ -32,12 +32,21 @@ from schemas.json_schemas import (
     load_schema,
     log_block_json_schema,
 )
-from schemas.wire import LOG_BLOCKS, LOG_TICK_MODULUS, TICK_PERIOD_NS, LogBlockSpec
+from schemas.wire import (
+    LOG_BLOCKS,
+    LOG_TICK_MODULUS,
+    TICK_PERIOD_NS,
+    CameraProtocol,
+    LogBlockSpec,
+)
 
 POSE_VARIABLES = ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "stateEstimate.yaw")
 
 
-CAMERA_PROTOCOL = "pulp-dronet frame streamer over TCP (NINA order A/B detected per frame)"
+CAMERA_PROTOCOLS = {
+    CameraProtocol.PULP: "pulp-dronet frame streamer over TCP (NINA order A/B detected per frame)",
+    CameraProtocol.CPX: "Bitcraze CPX image streamer over TCP (no tick)",
+}
 
 
 _LEVELS = {"info": LogLevel.INFO, "warning": LogLevel.WARNING, "error": LogLevel.ERROR}
@@ -56,6 +65,7 @@ class RecordConfig:
     blocks: tuple[LogBlockSpec, ...] = LOG_BLOCKS
     flush_interval_ns: int = DEFAULT_FLUSH_INTERVAL_NS  # chunk age bound = crash loss bound
     pilot: PilotSettings | None = None  # None: someone else flies (--pilot none)
+    camera_protocol: CameraProtocol = CameraProtocol.PULP  # which AI-deck firmware streams
 
     @property
     def path(self) -> Path:
@@ -98,7 +108,8 @@ def collector_metadata(config: RecordConfig, started_ns: int) -> dict[str, str]:
         "radio_uri": config.radio_uri,
         "camera_uri": config.camera_uri,
         "log_config": json.dumps(blocks),
-        "camera_protocol": CAMERA_PROTOCOL,
+        "camera_protocol": CAMERA_PROTOCOLS[config.camera_protocol],
+        "camera_stream": config.camera_protocol.value,
         "started_ns": str(started_ns),
         "flush_interval_ms": str(config.flush_interval_ns // 1_000_000),
     }
@@ -232,7 +243,7 @@ class RecordingSession:
 
     def _frame(self, frame: DecodedFrame) -> None:
         t_host = frame.host_receive_ns
-        t_dev = tick_time_ns(frame.tick)
+        t_dev = t_host if frame.tickless else tick_time_ns(frame.tick)  # no device clock
         self.sink.write(
             topics.CAMERA_FRAME,
             messages.camera_frame(frame),
@@ -272,7 +283,8 @@ class RecordingSession:
         if frame.status is not FrameStatus.OK:
             self.log(
                 "warning",
-                f"anomaly: frame {frame.seq} {frame.status.value} (tick {frame.tick})",
+                f"anomaly: frame {frame.seq} {frame.status.value}"
+                + ("" if frame.tickless else f" (tick {frame.tick})"),
                 frame.host_receive_ns,
             )
         if frame.epoch != self.camera_epoch:

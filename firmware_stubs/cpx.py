@@ -43,12 +43,13 @@ def cpx_frame(
     drop_empty_chunk: bool = False,
 ) -> CpxFrame:
     """The packets of one JPEG frame. A frame over ``buffer_bytes`` is cut there (the encoder's
-    "not finished" is ignored) and the rest comes out at the start of the next frame."""
+    "not finished" is ignored) and the rest comes out at the start of the next frame (whose own
+    overflow is dropped: the emulated encoder starts afresh after one shifted frame)."""
     damage = "cpx_shifted" if carry else ""
     data = carry + entropy
     left = b""
     if len(data) > buffer_bytes:
-        data, left = data[:buffer_bytes], data[buffer_bytes:]
+        data, left = data[:buffer_bytes], b"" if carry else data[buffer_bytes:]
         damage = damage or "cpx_buffer_full"
     size = len(header) + len(data) + len(JPEG_EOI)
     info = struct.pack(

@@ -11,6 +11,7 @@ import time
 from collections.abc import Callable
 from urllib.parse import urlsplit
 
+from collector.camera.cpx import CpxDecoder
 from collector.camera.frame import DecodedFrame, DecoderCounters
 from collector.camera.stream import StreamDecoder
 from collector.errors import RecordingError
@@ -47,7 +48,7 @@ class CameraClient:
         on_event: EventSink,
         connect_timeout_s: float = 10.0,
         stall_timeout_s: float = 2.0,
-        decoder: StreamDecoder | None = None,
+        decoder: StreamDecoder | CpxDecoder | None = None,
     ) -> None:
         self.uri = uri
         self._address = parse_camera_uri(uri)
@@ -55,7 +56,7 @@ class CameraClient:
         self._on_event = on_event
         self._connect_timeout_s = connect_timeout_s
         self._stall_timeout_s = stall_timeout_s
-        self.decoder = decoder or StreamDecoder()
+        self.decoder: StreamDecoder | CpxDecoder = decoder or StreamDecoder()
         self._sock: socket.socket | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None

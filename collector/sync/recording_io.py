@@ -179,7 +179,7 @@ def _read(
         means.append(motion.mean_linear)
     table = FrameTable(
         seq=np.asarray([f["seq"] for f in frames], dtype=np.int64),
-        tick=np.asarray([f["tick"] for f in frames], dtype=np.int64),
+        tick=np.asarray([f.get("tick", -1) for f in frames], dtype=np.int64),
         host_ns=np.asarray([f["host_receive_ns"] for f in frames], dtype=np.int64),
         shift_px=np.asarray(shifts, dtype=np.float64),
         ok=np.asarray([f.get("status", "ok") == "ok" for f in frames], dtype=np.bool_),

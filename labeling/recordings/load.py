@@ -290,7 +290,7 @@ def frame_table(
 
     columns: dict[str, Any] = {
         "frame_seq": np.array(seqs, dtype=np.int64).reshape(len(seqs)),
-        "tick": ints(cams, "tick"),
+        "tick": np.array([int(c.get("tick", -1)) for c in cams], dtype=np.int64),  # CPX: none
         "epoch": ints(cams, "epoch"),
         "frame_status": pd.Series([str(c["status"]) for c in cams], dtype=object).astype(str),
         "size_bytes": ints(cams, "size_bytes"),
