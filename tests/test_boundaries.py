@@ -90,6 +90,7 @@ def test_a_violation_fails(tmp_path: Path, module: str, line: str, contract: str
 
 # ---------------------------------------------------------------------------- conventions
 SOURCES = (*PACKAGES, "tests", "benchmarks")
+MAX_MODULE_DOCSTRING_LINES = 3  # what the module owns, units, invariants; rationale in DESIGN
 
 
 def _python_files(roots: tuple[str, ...]) -> list[Path]:
@@ -111,6 +112,11 @@ def _private_imports(source: str) -> list[str]:
     return found
 
 
+def _module_docstring_lines(source: str) -> int:
+    doc = ast.get_docstring(ast.parse(source), clean=False)
+    return len(doc.strip().splitlines()) if doc else 0
+
+
 def test_no_private_name_is_imported_across_modules() -> None:
     found = {
         str(path.relative_to(ROOT)): names
@@ -126,3 +132,17 @@ def test_the_private_import_check_catches_one() -> None:
     ]
     assert _private_imports("from collector.camera import _jpegscan\n") == []  # a module
     assert _private_imports("from collector import __version__\n") == []
+
+
+def test_module_docstrings_are_three_lines_at_most() -> None:
+    long = [
+        str(path.relative_to(ROOT))
+        for path in _python_files(PACKAGES)
+        if _module_docstring_lines(path.read_text()) > MAX_MODULE_DOCSTRING_LINES
+    ]
+    assert not long, f"module docstrings of 1-3 lines (rationale -> docs/DESIGN.md): {long}"
+
+
+def test_the_docstring_check_counts_lines() -> None:
+    assert _module_docstring_lines('"""Pure. One line."""\n') == 1
+    assert _module_docstring_lines('"""One.\n\nThree.\nFour.\n"""\nx = 1\n') == 4

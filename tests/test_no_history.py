@@ -18,6 +18,11 @@ NARRATION = re.compile(
             "shared" + "/",
             r"\bissues? #?[0-9]",
             r"\bPR #[0-9]",
+            r"\bit used to\b",
+            r"\bused to be\b",
+            r"\bas before\b",
+            r"\bpreviously\b",
+            r"\bformerly\b",
         )
     ),
     re.IGNORECASE,
@@ -50,7 +55,15 @@ def test_no_line_narrates_the_projects_history() -> None:
 
 
 def test_the_check_finds_a_narrating_line() -> None:
-    narrating = ("as in Session " + "2's code", "the le" + "ad's cost", "see shared" + "/DESIGN.md")
+    narrating = (
+        "as in Session " + "2's code",
+        "the le" + "ad's cost",
+        "see shared" + "/DESIGN.md",
+        "It used" + " to refit every segment",
+        "the same bounds as " + "before",
+        "the window was pre" + "viously 64",
+    )
     for line in narrating:
         assert NARRATION.search(line), line
     assert not NARRATION.search("one session per acquisition; a leading edge")
+    assert not NARRATION.search("the host clock is used to place each sample before the next")
