@@ -24,7 +24,38 @@ from schemas.wire import camera_protocol as camera_protocol_of
 
 EXIT_LOST = 3
 
+MAX_NAME_BYTES = 200  # NAME.mcap.part and NAME.overrides.json stay under the usual 255
+
+
 app = typer.Typer()
+
+
+def check_name(stem: str) -> None:
+    """An acquisition id is a plain, printable file stem of at most MAX_NAME_BYTES bytes."""
+    if (
+        not stem
+        or "/" in stem
+        or "\\" in stem
+        or stem.startswith(".")
+        or not stem.isprintable()
+        or len(stem.encode()) > MAX_NAME_BYTES
+    ):
+        raise RecordingError(
+            f"bad --name {stem[:40]!r}{'...' if len(stem) > 40 else ''}; use a plain, printable "
+            f"file stem of at most {MAX_NAME_BYTES} bytes like 'corridor-01'"
+        )
+
+
+def read_text_file(path: Path, option: str) -> str:
+    """A small UTF-8 text file an option names (a TOML), or one line saying why not."""
+    try:
+        return path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise RecordingError(
+            f"{option} {str(path)!r} is not UTF-8 text (byte {err.start}); give a TOML file"
+        ) from err
+    except OSError as err:
+        raise RecordingError(f"cannot read {option} {str(path)!r}: {err.strerror or err}") from err
 
 
 @app.command("record")
@@ -93,15 +124,14 @@ def record_command(
     protocol = camera_protocol_of(camera_protocol)
     now = dt.datetime.now(dt.UTC)
     stem = name or f"acq-{now:%Y%m%dT%H%M%SZ}"
-    if not stem or "/" in stem or stem.startswith("."):
-        raise RecordingError(f"bad --name {stem!r}; use a plain file stem like 'corridor-01'")
-    toml_text = meta_file.read_text() if meta_file is not None else None
+    check_name(stem)
+    toml_text = read_text_file(meta_file, "--meta-file") if meta_file is not None else None
     metadata = build_metadata(
         meta or [], toml_text, source=str(meta_file), today=now.date().isoformat()
     )
     settings = pilot_settings(
         pilot,
-        mapping_toml=pilot_config.read_text() if pilot_config is not None else None,
+        mapping_toml=read_text_file(pilot_config, "--pilot-config") if pilot_config else None,
         mapping_source=str(pilot_config),
         metadata=metadata,
     )

@@ -23,7 +23,16 @@ _RESERVED = (
 def _scalar(value: object, where: str) -> str:
     if isinstance(value, dict | list):
         raise RecordingError(f"{where} must be a single value, got {value!r}")
-    return str(value).lower() if isinstance(value, bool) else str(value)
+    return _one_line(str(value).lower() if isinstance(value, bool) else str(value), where)
+
+
+def _one_line(text: str, where: str) -> str:
+    """Metadata is shown in one-line tables (inspect, the data card): no control characters."""
+    if any(ord(c) < 0x20 or ord(c) == 0x7F for c in text):
+        raise RecordingError(
+            f"{where} {text!r} holds a newline or another control character; give one line"
+        )
+    return text
 
 
 def build_metadata(
@@ -37,9 +46,11 @@ def build_metadata(
         except tomllib.TOMLDecodeError as err:
             raise RecordingError(f"bad metadata file {source!r}: {err}") from err
         for key, value in doc.items():
+            _one_line(key, f"{source}: key")
             if isinstance(value, dict):
                 record = records.setdefault(key, {})
                 for sub, sub_value in value.items():
+                    _one_line(sub, f"{source}: [{key}] key")
                     record[sub] = _scalar(sub_value, f"{source}: [{key}] {sub}")
             else:
                 records[META_ACQUISITION][key] = _scalar(value, f"{source}: {key}")
@@ -47,6 +58,7 @@ def build_metadata(
         key, sep, value = pair.partition("=")
         if not sep or not key:
             raise RecordingError(f"bad --meta {pair!r}; expected KEY=VALUE, e.g. light=dark")
+        _one_line(pair, "--meta")
         name, dot, sub = key.partition(".")
         if dot:
             records.setdefault(name, {})[sub] = value

@@ -27,21 +27,32 @@ def emulate(
     scenario: Annotated[
         str, typer.Option(help="Floor plan and flight; see --list-scenarios.")
     ] = DEFAULT_SCENARIO,
-    seed: Annotated[int, typer.Option(help="Same (scenario, seed) = byte-identical frames.")] = 0,
+    seed: Annotated[
+        int, typer.Option(min=0, help="Same (scenario, seed) = byte-identical frames.")
+    ] = 0,
     time_scale: Annotated[
-        float, typer.Option(help="Run the simulated world K times faster than the wall clock.")
+        float,
+        typer.Option(
+            min=0.01, max=1000.0, help="Run the simulated world K times faster than the wall clock."
+        ),
     ] = 1.0,
-    fps: Annotated[float, typer.Option(help="Camera frames per second (simulated).")] = (
-        NOMINAL_FPS
-    ),
+    fps: Annotated[
+        float, typer.Option(min=0.1, max=1000.0, help="Camera frames per second (simulated).")
+    ] = NOMINAL_FPS,
     radio_port: Annotated[
-        int, typer.Option(help="UDP port of the STM32 on 127.0.0.1 (0 = any free port).")
+        int,
+        typer.Option(
+            min=0, max=65535, help="UDP port of the STM32 on 127.0.0.1 (0 = any free port)."
+        ),
     ] = DEFAULT_RADIO_PORT,
     camera_port: Annotated[
-        int, typer.Option(help="TCP port of the AI-deck stream on 127.0.0.1 (0 = any free).")
+        int,
+        typer.Option(
+            min=0, max=65535, help="TCP port of the AI-deck stream on 127.0.0.1 (0 = any free)."
+        ),
     ] = DEFAULT_CAMERA_PORT,
     duration: Annotated[
-        float | None, typer.Option(help="Stop after this many simulated seconds.")
+        float | None, typer.Option(min=0.1, help="Stop after this many simulated seconds.")
     ] = None,
     truth: Annotated[
         Path | None,

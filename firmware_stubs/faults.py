@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
 from dataclasses import dataclass, fields, replace
 
@@ -138,6 +139,25 @@ PROBABILITIES = (
 )
 
 
+# switches that are rates, counts or durations: a negative value means nothing
+NON_NEGATIVE = (
+    "stm32_reboot_ms",
+    "stm32_resync_ms",
+    "tick_start",
+    "rearm_jitter_us",
+    "boot_ms",
+    "camera_stall_ms",
+    "tcp_silent_ms",
+    "tcp_refuse_ms",
+    "tcp_hang_connects",
+    "gap8_boot_ms",
+    "wifi_kbps",
+    "wifi_sigma",
+)
+_TRUE = ("1", "true", "yes", "on")
+_FALSE = ("0", "false", "no", "off")
+
+
 def describe_faults() -> list[tuple[str, str, str]]:
     """(name, default, help) for every fault."""
     helps = FAULT_HELP
@@ -176,7 +196,10 @@ def parse_faults(items: Iterable[str]) -> Faults:
             if isinstance(current, NinaOrder):
                 value = NinaOrder(raw.strip().upper())
             elif isinstance(current, bool):
-                value = raw.strip().lower() in ("1", "true", "yes", "on")
+                word = raw.strip().lower()
+                if word not in _TRUE + _FALSE:
+                    raise ValueError(f"{raw!r} is not a boolean; give 1 or 0")
+                value = word in _TRUE
             elif isinstance(current, int):
                 value = int(raw.strip(), 0)
             else:
@@ -185,5 +208,9 @@ def parse_faults(items: Iterable[str]) -> Faults:
             raise EmulatorError(f"bad value in fault {item!r}: {err}") from err
         if name in PROBABILITIES and not 0.0 <= float(value) <= 1.0:
             raise EmulatorError(f"fault {item!r} is a probability; give a value in [0, 1]")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise EmulatorError(f"fault {item!r} is not a finite number")
+        if name in NON_NEGATIVE and isinstance(value, int | float) and value < 0:
+            raise EmulatorError(f"fault {item!r} must be >= 0 (a rate, a count or a duration)")
         faults = replace(faults, **{name: value})  # type: ignore[arg-type]
     return faults

@@ -196,7 +196,11 @@ def write_card_and_manifest(
     manifest."""
     template_path = card_template or DEFAULT_TEMPLATE
     try:
-        template = string.Template(template_path.read_text())
+        template = string.Template(template_path.read_bytes().decode("utf-8"))
+    except UnicodeDecodeError as err:
+        raise DatasetError(
+            f"the data card template {str(template_path)!r} is not UTF-8 text (byte {err.start})"
+        ) from err
     except OSError as err:
         raise DatasetError(
             f"cannot read the data card template {str(template_path)!r} ({err.strerror}); "

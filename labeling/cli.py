@@ -21,9 +21,13 @@ def load_config(path: Path | None, seed: int | None) -> BuildConfig:
     config = BuildConfig()
     if path is not None:
         try:
-            text = path.read_text()
+            text = path.read_bytes().decode("utf-8")
+        except UnicodeDecodeError as err:
+            raise DatasetError(
+                f"config {str(path)!r} is not UTF-8 text (byte {err.start}); give a TOML file"
+            ) from err
         except OSError as err:
-            raise DatasetError(f"cannot read config {str(path)!r}: {err.strerror}") from err
+            raise DatasetError(f"cannot read config {str(path)!r}: {err.strerror or err}") from err
         config = parse_config(text, source=str(path))
     if seed is not None:
         from dataclasses import replace
