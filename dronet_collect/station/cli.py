@@ -73,10 +73,14 @@ def collect_command(
     Keep / Discard). Closing the page is not a kill: K or the red button is."""
     from collector.metadata import build_metadata
     from dronet_collect.station.app import Station, StationConfig  # viser, cflib: only here
+    from formats.address import check_listen_address
     from labeling.cli import load_config
     from schemas import topics
     from schemas.acquisition import Characteristics
 
+    check_listen_address(host, port)
+    if foxglove:
+        check_listen_address(host, foxglove_port, option="--host (Foxglove)")
     records = build_metadata(meta or [], None, source="--meta", today="")
     form = {k: v for k, v in records.pop(topics.META_ACQUISITION, {}).items() if v}
     build = load_config(config, None)

@@ -59,6 +59,9 @@ def browse(
     Keys: A/D previous/next, Q/E -/+10 frames, space play/pause, C toggle collision,
     X delete/undelete (Ctrl+K lists them).
     """
+    from formats.address import check_listen_address
+
+    check_listen_address(host, port)
     from labeling.browse.sources import open_source  # viser and pyarrow: only when browsing
     from labeling.browse.view import BrowseApp
 

@@ -20,8 +20,9 @@ from labeling.browse.state import timeline as bs_timeline
 from labeling.build.config import BuildConfig, CollisionConfig
 from labeling.build.labels import YAW_SOURCE_COLUMNS, collision_labels, yaw_rate_labels
 from labeling.build.pipeline import make_progress
-from labeling.dataset_schema import CHARACTERISTIC_COLUMNS, jpeg_column
+from labeling.dataset_schema import CHARACTERISTIC_COLUMNS, MANIFEST_FILE, jpeg_column
 from labeling.errors import BrowseError, DatasetError
+from labeling.manifest import check_files, read_manifest
 from labeling.recordings.jpegs import iter_jpegs
 from labeling.recordings.load import Acquisition, find_recordings, load_acquisition, overrides_path
 from schemas.acquisition import Characteristics
@@ -30,7 +31,6 @@ from schemas.overrides import OVERRIDES_SUFFIX
 from schemas.wire import IMAGE_HEIGHT, IMAGE_WIDTH
 
 MCAP_SUFFIX = ".mcap"
-MANIFEST_FILE = "manifest.json"
 _POSE = ("x_m", "y_m", "z_m", "yaw_deg")
 
 
@@ -369,7 +369,11 @@ def open_source(
         )
     if any(path.glob(f"*{MCAP_SUFFIX}")):
         return RecordingsSource(path, config, show_progress=show_progress)
-    if any(path.rglob("*.parquet")):
+    if (path / MANIFEST_FILE).exists() or any(path.rglob("*.parquet")):
+        try:  # a dataset is served only whole: its manifest readable, every data file intact
+            check_files(path, read_manifest(path))
+        except DatasetError as err:
+            raise BrowseError(str(err)) from err
         return DatasetSource(path, sessions_dir)
     raise BrowseError(
         f"no recordings (*.mcap) or dataset (*.parquet) in {str(path)!r}; record with "

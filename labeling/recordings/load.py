@@ -100,7 +100,16 @@ def find_recordings(path: Path) -> list[Path]:
         )
     if path.is_file():
         return [path]
-    found = sorted(p for p in path.iterdir() if p.suffix == MCAP_SUFFIX and p.is_file())
+    try:
+        found = sorted(p for p in path.iterdir() if p.suffix == MCAP_SUFFIX)
+    except OSError as err:
+        raise DatasetError(f"cannot list {str(path)!r}: {err.strerror or err}") from err
+    for entry in found:  # a recording that cannot be read is never skipped without a word
+        if not entry.is_file():
+            raise DatasetError(
+                f"{str(entry)!r} is not a readable file (a directory, a broken link or a link "
+                "loop); move it out of the sessions folder or fix it"
+            )
     resynced = {acquisition_id_of(p) for p in found if p.name.endswith(RESYNC_SUFFIX)}
     found = [p for p in found if p.name.endswith(RESYNC_SUFFIX) or p.stem not in resynced]
     if not found:

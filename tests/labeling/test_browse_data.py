@@ -15,6 +15,7 @@ import pytest
 from typer.testing import CliRunner
 
 from dronet_collect.cli import app
+from formats.hashing import sha256_file
 from labeling.browse.overrides import read_overrides, write_overrides
 from labeling.browse.sources import DatasetSource, RecordingsSource, open_source
 from labeling.browse.state import FilterField
@@ -100,6 +101,14 @@ def _write_dataset(root: Path) -> None:
             }
         )
         pq.write_table(table, root / f"split={split}" / "part-0.parquet")
+    _write_manifest(root, {"inputs": [{"acquisition_id": a, "splits": []} for a in ("a1", "b2")]})
+
+
+def _write_manifest(root: Path, fields: dict[str, object]) -> None:
+    """The manifest a dataset is browsed with: every data file listed with its sha256."""
+    files = {p.relative_to(root).as_posix(): sha256_file(p) for p in root.rglob("*.parquet")}
+    doc = {"format": "dronet-collect dataset", "schema_version": 2, "files": files, **fields}
+    (root / "manifest.json").write_text(json.dumps(doc))
 
 
 def test_dataset_source_lists_original_frames_and_is_read_only_without_sessions(
@@ -126,8 +135,8 @@ def test_dataset_edits_go_beside_the_recordings(tmp_path: Path) -> None:
     (tmp_path / "sessions").mkdir()
     source = open_source(tmp_path / "ds", tmp_path / "sessions")
     assert source.overrides_path("b2") == tmp_path / "sessions" / "b2.overrides.json"
-    manifest = {"inputs": [{"path": str(tmp_path / "sessions" / "b2.mcap")}]}
-    (tmp_path / "ds" / "manifest.json").write_text(json.dumps(manifest))
+    inputs = [{"acquisition_id": "b2", "path": str(tmp_path / "sessions" / "b2.mcap")}]
+    _write_manifest(tmp_path / "ds", {"inputs": inputs})
     assert open_source(tmp_path / "ds").overrides_path("b2") == (
         tmp_path / "sessions" / "b2.overrides.json"
     )
@@ -139,6 +148,14 @@ def test_open_source_rejects_what_it_cannot_browse(tmp_path: Path) -> None:
     (tmp_path / "f").write_text("x")
     with pytest.raises(BrowseError, match="not a directory"):
         open_source(tmp_path / "f")
+    (tmp_path / "ds" / "split=x").mkdir(parents=True)
+    (tmp_path / "ds" / "split=x" / "a.parquet").write_bytes(b"PAR1")
+    with pytest.raises(BrowseError, match="no manifest.json"):
+        open_source(tmp_path / "ds")  # a dataset is browsed only with its manifest
+    _write_manifest(tmp_path / "ds", {"inputs": []})
+    (tmp_path / "ds" / "split=x" / "a.parquet").write_bytes(b"PAR1 damaged")
+    with pytest.raises(BrowseError, match="1 damaged or changed"):
+        open_source(tmp_path / "ds")
     (tmp_path / "bad.mcap").write_bytes(b"not an mcap")
     with pytest.raises(BrowseError, match="not an MCAP"):
         open_source(tmp_path)
