@@ -150,7 +150,7 @@ def test_open_source_rejects_what_it_cannot_browse(tmp_path: Path) -> None:
         open_source(tmp_path / "f")
     (tmp_path / "ds" / "split=x").mkdir(parents=True)
     (tmp_path / "ds" / "split=x" / "a.parquet").write_bytes(b"PAR1")
-    with pytest.raises(BrowseError, match="no manifest.json"):
+    with pytest.raises(BrowseError, match=r"no manifest\.json"):
         open_source(tmp_path / "ds")  # a dataset is browsed only with its manifest
     _write_manifest(tmp_path / "ds", {"inputs": []})
     (tmp_path / "ds" / "split=x" / "a.parquet").write_bytes(b"PAR1 damaged")
