@@ -74,12 +74,21 @@ class EpochTracker:
     """The causal state behind :func:`assign_epochs` (one message at a time, O(1) memory): the
     one epoch rule, stamping ``/stm32/*`` in the recorder and every sample in the engine."""
 
-    __slots__ = ("_envelope_ns", "_epoch", "_max_tick", "_origin_host", "_rule", "_started")
+    __slots__ = (
+        "_begun",
+        "_envelope_ns",
+        "_epoch",
+        "_max_tick",
+        "_origin_host",
+        "_rule",
+        "_started",
+    )
 
     def __init__(self, rule: EpochRule) -> None:
         self._rule = rule
         self._epoch = -1
-        self._started = False
+        self._started = False  # the current epoch has a tick (its counter is synced)
+        self._begun = False  # ...or it was begun by a tick 0 that no epoch continues
         self._origin_host = 0
         self._envelope_ns = 0.0  # min of (host − origin)·scale − tick·nominal, at _max_tick
         self._max_tick = 0
@@ -99,11 +108,17 @@ class EpochTracker:
         2^24 − 6) proves the counter had wrapped: the epoch's base moves up one modulus (tick
         2^24 − 6, the next raw 7 is 2^24 + 7), so no tick is ever negative; the ticks before it
         (at most ``reorder_ticks`` of them) keep the old base.
+
+        Raw tick 0 is what the STM32 logs before its sync pulse, so it is never accepted. It
+        is labelled with the epoch it continues (as the wrapped tick k·2^24 at a 24-bit wrap),
+        and one that continues none (a rebooted STM32 waiting for its pulse) begins the next
+        epoch, which the first tick after it continues: every message carries the epoch of the
+        STM32 boot that sent it.
         """
         rule = self._rule
-        if raw_tick == 0:  # logs sent before the sync pulse all carry 0 (aideck-stream §2.6)
-            return 0, max(self._epoch, 0), False
         if not self._started:
+            if raw_tick == 0:  # before the first tick, or after a reboot's tick 0
+                return 0, max(self._epoch, 0), False
             return self._start(raw_tick, host_ns)
         nominal = rule.nominal_tick_ns
         host = (host_ns - self._origin_host) * rule.time_scale
@@ -114,7 +129,17 @@ class EpochTracker:
             wraps = round((expected - raw_tick) / rule.modulus)
             tick = raw_tick + wraps * rule.modulus
         lateness_ticks = expected - tick
-        if tick < self._max_tick - rule.reorder_ticks or abs(lateness_ticks) > rule.max_delay_ticks:
+        continues = (
+            tick >= self._max_tick - rule.reorder_ticks
+            and abs(lateness_ticks) <= rule.max_delay_ticks
+        )
+        if raw_tick == 0:
+            if not continues:  # the STM32 restarted and waits for its sync pulse
+                self._epoch += 1
+                self._started, self._begun = False, True
+                return 0, self._epoch, False
+            return max(tick, 0), self._epoch, False
+        if not continues:
             return self._start(raw_tick, host_ns)
         if tick < 0 and rule.modulus is not None:  # wrapped before the epoch's first tick
             tick += rule.modulus
@@ -127,8 +152,9 @@ class EpochTracker:
         return tick, self._epoch, True
 
     def _start(self, raw_tick: int, host_ns: int) -> tuple[int, int, bool]:
-        self._epoch += 1
-        self._started = True
+        if not self._begun:
+            self._epoch += 1
+        self._started, self._begun = True, False
         self._max_tick = raw_tick
         self._origin_host = host_ns
         self._envelope_ns = -float(raw_tick) * self._rule.nominal_tick_ns

@@ -89,12 +89,11 @@ class SyncEngine:
         self, block: int, tick_raw: int, host_ns: int, row: tuple[float, ...]
     ) -> None:
         self._state_watermark = max(self._state_watermark, host_ns)
-        previous_epoch = self._state_epochs.epoch
         tick, epoch, accepted = self._state_epochs.push(tick_raw, host_ns)
         if not accepted:
             self._dropped += 1
             return
-        if epoch != previous_epoch:
+        if epoch not in self._epochs:  # its first tick (a tick 0 may have begun it)
             self._open_epoch(epoch, host_ns, tick)
         key = (block, tick, row)
         if key in self._dedup:  # a radio duplicate: same block, tick and values

@@ -305,7 +305,11 @@ def test_faults_order_b_wrap_reboot_drops_merges_reconnect(tmp_path: Path) -> No
     images = image_keys(messages)
     assert not images - truth_images  # every image written is one the GAP8 encoded
     camera = [json.loads(d) for _t, d in messages[topics.CAMERA_FRAME]]
-    assert {f["nina_order"] for f in camera} == {"B"}
+    # every frame whose footer arrived shows order B; only a frame the TCP drop cut before its
+    # footer (truncated) has no order to show
+    orders = Counter(f.get("nina_order") for f in camera)
+    assert set(orders) <= {"B", None} and orders["B"] > 0, orders
+    assert all(f["status"] == "truncated" for f in camera if "nina_order" not in f)
     # a merged frame (the victim of a dropped 4-B final chunk) is flagged, never an image
     bad = [f for f in camera if f["status"] != "ok"]
     assert {f["status"] for f in bad} <= {"undecodable", "truncated"}  # truncated: the TCP drop
@@ -313,7 +317,7 @@ def test_faults_order_b_wrap_reboot_drops_merges_reconnect(tmp_path: Path) -> No
     assert coverage(truth_images, images) >= 0.99 * (1 - len(bad) / len(frames))
     with path.open("rb") as stream:
         stats = {m.name: m.metadata for m in make_reader(stream).iter_metadata()}["recording_stats"]
-    assert int(stats["gaps"]) > 0 and int(stats["order_b"]) == len(camera)
+    assert int(stats["gaps"]) > 0 and int(stats["order_b"]) == orders["B"]
     assert int(stats["merged"]) == sum(f["status"] == "undecodable" for f in bad)
     assert int(stats["camera_connects"]) >= 2  # reconnected after the NINA dropped it
     # the log tick: unwrapped across the wrap, a new epoch after the reboot
@@ -325,6 +329,10 @@ def test_faults_order_b_wrap_reboot_drops_merges_reconnect(tmp_path: Path) -> No
     assert all(b >= a - 64 for a, b in itertools.pairwise(ticks))  # late packets only
     assert max(ticks) > LOG_TICK_MODULUS > ticks[0]
     assert all(s["tick"] % LOG_TICK_MODULUS == s["tick_raw"] for s in samples)
+    # raw tick 0: the wrap's own tick in epoch 0, and what the rebooted STM32 logs before its
+    # sync pulse, which belongs to the boot that sent it (epoch 1), never to epoch 0
+    zeros = Counter((s["epoch"], s["tick"]) for s in samples if s["tick_raw"] == 0)
+    assert set(zeros) <= {(0, LOG_TICK_MODULUS), (1, 0)} and zeros[(1, 0)] > 10, zeros
     truth = pd.read_parquet(emulator.truth / "samples.parquet")
     truth_range = truth[truth["range.front"].notna()]
     assert coverage(truth_sample_keys(truth_range, "range"), sample_keys(messages, "range")) >= 0.98

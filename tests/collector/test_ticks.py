@@ -36,12 +36,29 @@ def test_a_late_packet_across_the_wrap_stays_in_the_epoch() -> None:
     ]  # fmt: skip
 
 
-def test_tick_0_is_before_the_sync_pulse_and_keeps_the_epoch() -> None:
+def test_tick_0_is_never_placed_and_carries_the_epoch_of_the_boot_that_sent_it() -> None:
     tracker = EpochTracker(RULE)
-    assert tracker.push(0, HOST0) == (0, 0, False)
+    assert tracker.push(0, HOST0) == (0, 0, False)  # before the first sync pulse
     assert tracker.push(700, HOST0 + 1) == (700, 0, True)
-    assert tracker.push(0, HOST0 + 2 * TICK_PERIOD_NS) == (0, 0, False)  # rebooting STM32
+    # a rebooted STM32 waiting for its pulse: tick 0 continues no epoch, so it begins the next
+    assert tracker.push(0, HOST0 + 2 * TICK_PERIOD_NS) == (0, 1, False)
+    assert tracker.epoch == 1
+    assert tracker.push(0, HOST0 + 20 * TICK_PERIOD_NS) == (0, 1, False)
     assert tracker.push(3, HOST0 + 40 * TICK_PERIOD_NS) == (3, 1, True)  # its new pulse
+    assert tracker.push(1, HOST0 + 41 * TICK_PERIOD_NS) == (1, 1, True)  # a late packet
+    assert tracker.push(0, HOST0 + 42 * TICK_PERIOD_NS) == (0, 1, False)  # a late pre-sync 0
+    assert tracker.push(5, HOST0 + 43 * TICK_PERIOD_NS) == (5, 1, True)
+
+
+def test_tick_0_at_a_wrap_is_labelled_with_the_wrapped_tick_in_its_epoch() -> None:
+    # the counter passes 2^24: its low 24 bits read 0 for one tick (not placed: the STM32 logs
+    # 0 before its sync pulse too), but the sample is labelled where it belongs
+    assert unwrap_all([M - 2, M - 1, 0, 1], [0, 1, 2, 3]) == [
+        (M - 2, 0), (M - 1, 0), (M, 0), (M + 1, 0),
+    ]  # fmt: skip
+    tracker = EpochTracker(RULE)
+    tracker.push(M - 1, HOST0)
+    assert tracker.push(0, HOST0 + TICK_PERIOD_NS) == (M, 0, False)
 
 
 @given(st.lists(st.integers(1, 300), min_size=1, max_size=200), st.integers(1, M - 1))
