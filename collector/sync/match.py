@@ -146,7 +146,8 @@ def match_epoch(
     max_gap_ns: int,
 ) -> list[SyncMatch]:
     """Match placed frames of ``ep`` at ``latch − latency``: nearest primary-block state within
-    the gap (range, status from it), continuous values interpolated from their own blocks."""
+    the gap (range, status from it), continuous values interpolated from their own blocks. A
+    frame any of whose variables has no sample of its block within the gap is unmatched."""
 
     def column(uids: I64, var: str) -> F64:
         _, col = var_block[var]
@@ -170,10 +171,15 @@ def match_epoch(
         series[var] = interpolate_at(
             t_e, t_b, column(uid_b, var), gap, angle_deg=var == POSE_VARS[3]
         )
+    # a match is whole or absent: every variable a recorded block carries must have its value
+    carried = (RANGE_VAR, STATUS_VAR, YAW_CMD_VAR, CTRL_YAW_VAR, *POSE_VARS)
+    required = [v for v in carried if v in var_block]
     out = []
     for j, frame in enumerate(frames):
-        if not found[j]:
-            reason = f"no state within {max_gap_ns / 1e6:g} ms"
+        missing = next((v for v in required if not math.isfinite(series[v][j])), None)
+        if not found[j] or missing is not None:
+            what = "state" if not found[j] else str(missing)
+            reason = f"no {what} within {max_gap_ns / 1e6:g} ms"
             out.append(
                 SyncMatch(
                     frame.seq,

@@ -23,6 +23,7 @@ from collector.sync.clock import (
 from collector.sync.image_motion import column_profile, profile_shift_px
 from collector.sync.latency import LatencySource, estimate_latency
 from collector.sync.match import SyncMatch, interpolate_at, match_nearest
+from collector.sync.model import POSE_VARS
 from schemas.wire import LOG_BLOCKS, LOG_TICK_MODULUS, LogBlockSpec
 from tests.collector.test_sync_sim import SimConfig, simulate
 
@@ -305,6 +306,39 @@ def test_a_radio_gap_leaves_frames_unmatched_not_silently_matched() -> None:
         rec.frame_exposure_ns > hole[1] + 40 * MS
     )
     assert all(m.matched for m, o in zip(res.matches, outside, strict=True) if o)
+
+
+def test_a_match_is_whole_or_absent_when_only_the_state_block_has_a_hole() -> None:
+    """The range block within the gap but no state-block sample near: unmatched, with the
+    variable that has no value named, never a match without a pose."""
+    rec = simulate(SimConfig(duration_s=20), np.random.default_rng(8))
+    hole = (8e9, 9.5e9)
+    states = []
+    for table, true_ns in zip(rec.states, rec.sample_true_ns, strict=True):
+        keep = (true_ns < hole[0]) | (true_ns > hole[1])
+        if POSE_VARS[0] not in table.spec.variables:
+            keep[:] = True
+        states.append(
+            type(table)(
+                table.spec,
+                table.tick_raw[keep],
+                table.host_ns[keep],
+                {k: v[keep] for k, v in table.values.items()},
+            )
+        )
+    assert any(POSE_VARS[0] not in t.spec.variables for t in states)  # range kept its samples
+    res = synchronise(rec.frames, states, SyncConfig(latency_ns=45 * MS))
+    inside = (rec.frame_exposure_ns > hole[0] + 40 * MS) & (
+        rec.frame_exposure_ns < hole[1] - 40 * MS
+    )
+    assert inside.sum() >= 10
+    for m, i in zip(res.matches, inside, strict=True):
+        if i:
+            assert not m.matched and m.reason == f"no {POSE_VARS[0]} within 30 ms", m
+    for m in res.matches:  # whole: every field the recorded blocks carry
+        if m.matched:
+            assert None not in (m.range_mm, m.x_m, m.y_m, m.z_m, m.yaw_deg), m
+            assert None not in (m.yaw_rate_cmd_dps, m.controller_yaw_rate_dps), m
 
 
 def test_default_blocks_are_the_recorders() -> None:

@@ -32,11 +32,6 @@ def _bodies(path: Path) -> list[dict[str, object]]:
     return sorted(out, key=lambda b: int(b["frame_seq"]))
 
 
-@pytest.mark.xfail(
-    strict=False,
-    reason="known defect: a matched frame can carry no pose when the state block's neighbours "
-    "are lost (radio_loss 5 %); open in the issue tracker",
-)
 def test_online_equals_resync_and_the_flight_after_a_reboot_is_matched_right(
     tmp_path: Path, emulator_factory: list[Emulator]
 ) -> None:
