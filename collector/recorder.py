@@ -254,4 +254,5 @@ def _run(
         radio_losses=radio.losses,
         camera_losses=camera.losses,
         setpoints=session.setpoints,
+        cut_at_end=session.cut_at_end,
     )

@@ -84,16 +84,21 @@ class RecordResult:
     radio_losses: int
     camera_losses: int
     setpoints: int = 0  # /pilot/setpoint messages
+    cut_at_end: int = 0  # truncated frames after the last whole one: the camera stopped in them
 
     def summary_line(self) -> str:
+        """One line; the frame in flight when the camera stopped is the stream's end, not an
+        anomaly (``inspect`` counts it the same way)."""
         c = self.camera
+        cut = min(self.cut_at_end, c.truncated)
         pilot = f"; {self.setpoints} setpoints sent" if self.setpoints else ""
+        end = f"; stream end: {cut} frame cut as the camera stopped" if cut else ""
         return (
             f"wrote {self.path} ({self.seconds:.1f} s): {self.images} images, {self.frames} "
             f"frames, {self.samples} log samples, {self.matches} matches; anomalies "
-            f"{c.anomalies} (truncated {c.truncated}, undecodable {c.undecodable}, phantom SOI "
-            f"{c.phantom_soi}, duplicate tick {c.duplicate_tick}, gaps {c.gaps}); link losses "
-            f"radio {self.radio_losses}, camera {self.camera_losses}{pilot}"
+            f"{c.anomalies - cut} (truncated {c.truncated - cut}, undecodable {c.undecodable}, "
+            f"phantom SOI {c.phantom_soi}, duplicate tick {c.duplicate_tick}, gaps {c.gaps}); "
+            f"link losses radio {self.radio_losses}, camera {self.camera_losses}{end}{pilot}"
         )
 
 
@@ -147,6 +152,7 @@ class RecordingSession:
         self.rate = TickRateMeter()
         self.rate_checked = False
         self.frames = self.images = self.samples = self.matches = self.setpoints = 0
+        self.cut_at_end = 0  # truncated frames since the last whole one
         self.camera_epoch = 0
         self.last_counters = DecoderCounters()
         sink.add_protobuf_channel(topics.CAMERA_IMAGE, CompressedImage)
@@ -252,6 +258,7 @@ class RecordingSession:
             sequence=frame.seq,
         )
         self.frames += 1
+        self.cut_at_end = self.cut_at_end + 1 if frame.status is FrameStatus.TRUNCATED else 0
         wrote_image = bool(frame.jpeg) and frame.status not in (
             FrameStatus.UNDECODABLE,
             FrameStatus.TRUNCATED,

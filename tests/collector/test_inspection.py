@@ -113,3 +113,46 @@ def test_a_crash_in_the_flight_block_is_an_anomaly() -> None:
     sink.finish()
     result = inspect_stream(stream, "crash.mcap")
     assert result.anomalies == {"drone: crashed": 2, "drone: locked": 1}
+
+
+def test_the_frame_cut_when_the_camera_stopped_is_the_stream_end_in_the_stop_summary() -> None:
+    """A frame cut mid-flight (a TCP drop) is an anomaly; the one in flight when the camera
+    stopped for good is the end of the stream, in the recorder's summary as in ``inspect``."""
+    import dataclasses
+
+    from collector.camera.frame import DecodedFrame, DecoderCounters, FrameStatus
+    from collector.mcap_sink import McapSink
+    from collector.session import RecordConfig, RecordingSession, RecordResult
+    from tests.collector.mcap_samples import T0_NS, FakeClock, events
+
+    stream = io.BytesIO()
+    clock = FakeClock()
+    config = RecordConfig("udp://127.0.0.1:1", "tcp://127.0.0.1:1", Path(), name="cut")
+    session = RecordingSession(McapSink(stream, clock_ns=clock), config, None, DecoderCounters)
+    timeline = list(events(1.0))
+    last_ns = timeline[-1][0]
+
+    def cut(seq: int, t_ns: int) -> DecodedFrame:
+        template = next(e for _t, e in timeline if isinstance(e, DecodedFrame))
+        return dataclasses.replace(
+            template, seq=seq, tick=-1, status=FrameStatus.TRUNCATED, jpeg=b"", host_receive_ns=t_ns
+        )
+
+    timeline.insert(5, (timeline[4][0], cut(100, timeline[4][0])))  # mid-flight: an anomaly
+    timeline.append((last_ns + 1, cut(101, last_ns + 1)))  # the camera stopped inside it
+    for t_ns, event in timeline:
+        clock.now_ns = t_ns - T0_NS
+        session.handle(event)  # type: ignore[arg-type]
+    session.sink.finish()
+    found = inspect_stream(stream, "cut.mcap")
+    assert found.anomalies["camera frame: truncated"] == 1
+    assert found.stream_end == {"camera frame: truncated": 1, "collector log: anomaly": 1}
+    result = RecordResult(
+        Path("cut.mcap"), 1.0, session.frames, session.images, session.samples, 0,
+        DecoderCounters(truncated=2), 0, 0, cut_at_end=session.cut_at_end,
+    )  # fmt: skip
+    line = result.summary_line()
+    assert "anomalies 1 (truncated 1," in line, line
+    assert "stream end: 1 frame cut as the camera stopped" in line, line
+    clean = dataclasses.replace(result, camera=DecoderCounters(truncated=1), cut_at_end=1)
+    assert "anomalies 0 (truncated 0," in clean.summary_line()

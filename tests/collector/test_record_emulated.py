@@ -198,10 +198,14 @@ def test_inspect_reports_the_rates(flight: tuple[Path, Emulator, str]) -> None:
 def test_inspect_of_a_clean_flight_shows_no_anomaly(flight: tuple[Path, Emulator, str]) -> None:
     """The flight ends with the emulator stopping mid-frame, then the recorder: the frame in
     flight and the link-loss lines after the last data are the end of the streams."""
-    path, _emulator, _summary = flight
+    path, _emulator, summary = flight
     found = inspect_json(path)
     assert found["anomalies"] == {}, found["anomalies"]
-    assert found["stream_end"].get("camera frame: truncated", 0) <= 1, found["stream_end"]
+    cut = found["stream_end"].get("camera frame: truncated", 0)
+    assert cut <= 1, found["stream_end"]
+    # the recorder's stop summary says the same: no anomaly, the cut frame is the stream's end
+    assert "anomalies 0 (truncated 0," in summary, summary
+    assert ("stream end: 1 frame cut" in summary) == (cut == 1), summary
     camera = [json.loads(d) for _t, d in read_messages(path)[topics.CAMERA_FRAME]]
     assert all(f["status"] == "ok" for f in camera[:-1])  # at most the last one was cut
 
