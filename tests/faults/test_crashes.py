@@ -203,7 +203,9 @@ def _judge_matches_and_losses(
     tail = {t for t in missing if t > last_tick}
     assert missing == reported | tail and not reported & tail, (i, missing, reported, tail)
     assert losses[topics.CAMERA_FRAME].lost == 0
-    # log blocks: a sample this recorder got no copy of, up to its last kept tick, is reported
+    # log blocks: a sample this recorder got no copy of, sent before its last kept one, is
+    # reported; one sent after it is the tail, even in the same tick (two 100 Hz samples share
+    # a 15 ms tick, so "up to the last kept tick" counted a tail sample as lost inside)
     for spec in LOG_BLOCKS:
         topic = topics.log_block_topic(spec.name)
         body = [json.loads(d) for d in kept[topic].values()]
@@ -223,17 +225,12 @@ def _judge_matches_and_losses(
         keys = _keys_of(rows, spec.name)
         present = np.array([k in got for k in keys])
         first_ns = rows["true_ns"][present].min()
-        last_tick = max(b["tick"] for b in body)
-        inside = (rows["true_ns"] >= first_ns) & (rows["tick"] <= last_tick) & ~present
-        assert int(inside.sum()) == losses[topic].lost, (i, spec.name)
+        last_ns = rows["true_ns"][present].max()
+        inside = (rows["true_ns"] >= first_ns) & (rows["true_ns"] <= last_ns) & ~present
+        assert int(inside.sum()) == losses[topic].lost, (i, spec.name, rows["tick"][inside])
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=False,
-    reason="known defect: recover's per-topic loss report can miss one /stm32/state sample of "
-    "the truth; open in the issue tracker",
-)
 def test_kill_9_of_the_recorder_at_random_moments_loses_at_most_2_s(tmp_path: Path) -> None:
     """KILLS recorders, LANES emulators at a time (~40 s wall): each recorder start costs ~1.5 s
     (imports; the cflib connect to the emulator takes ~50 ms), so lanes run side by side."""
