@@ -191,9 +191,25 @@ def _fly(root: Path, index: int, name: str) -> Flight:
         # sync rightly refuses most matches; that is the box, not the product
         print(f"\n{name}: the emulator fell behind ({behind.strip()}); again")
         flight, up_sim_s, behind = _fly_once(root / "try2", index, name)
+    elif refused := _refused_under_jitter(flight.path):
+        # a counter offset is refused when the host times cannot place it within half a tick
+        # (log-sample jitter of tens of ms: an overloaded box); the file says so itself
+        print(f"\n{name}: {refused}; again")
+        flight, up_sim_s, behind = _fly_once(root / "try2", index, name)
     # a timed fault must happen while recording (else its row proves nothing)
     assert not timed or up_sim_s < first_s - 2, (name, up_sim_s)
     return flight
+
+
+def _refused_under_jitter(path: Path) -> str:
+    """Why a refused counter offset is the box's doing ("" when none was, or not so): the
+    recording's median log-sample jitter is 10 ms or more."""
+    sync = _metadata(path).get("sync", {})
+    refused = [v for k, v in sync.items() if k.startswith("counter_offset_") and "refused" in v]
+    jitter_ns = float(sync.get("sample_jitter_ns", "nan"))
+    if refused and jitter_ns >= 10e6:
+        return f"offset {refused[0]} at {jitter_ns / 1e6:.0f} ms of sample jitter"
+    return ""
 
 
 def _matched_share(path: Path) -> float:
@@ -237,9 +253,10 @@ def _fly_once(root: Path, index: int, name: str) -> tuple[Flight, float, str]:
         )
         with flying(emulator, recorder):
             wait_until_recording(recorder, root / "sessions" / f"{acquisition}.mcap.part", 90)
+            up_s = time.monotonic()
+            time.sleep(max(0.0, up_s + _quiet_start_s(name) - time.monotonic()))
             STARTING.release()
             starting = False
-            up_s = time.monotonic()
             # simulated time began at the recorder's first datagram, before up_s
             end_s = up_s + max(FLIGHT_S / TIME_SCALE, RECORD_S)
             time.sleep(max(0.0, end_s - time.monotonic()))
@@ -253,6 +270,22 @@ def _fly_once(root: Path, index: int, name: str) -> tuple[Flight, float, str]:
     up_sim_s = _first_sent_s(emulator.truth)
     behind = [ln for ln in emulator.log_tail().splitlines() if "fell up to" in ln]
     return Flight(name, acquisition, path, emulator.truth), up_sim_s, "".join(behind[-1:])
+
+
+def _quiet_start_s(name: str) -> float:
+    """Wall seconds the next flight's start-up waits after this one's recorder is up.
+
+    An STM32 reboot's counter offset is decided on the host times of the frames on both sides
+    of it: all of epoch 0's frames (only 20-40 before a reboot at 4-5 s) and the 64 after the
+    new sync pulse (6.4 s). The next flight's start-up (two Python processes importing on a
+    2-core box, 3-8 s) would land on exactly that window and only for these rows, and with so
+    few reference frames a few ms of extra host jitter push the estimate's 3 standard errors
+    past half a tick: the offset is then rightly refused and nothing after the reboot matched.
+    So before AT the window is kept free of start-ups; the other rows share the matrix's load.
+    """
+    reboots = [float(f.split("=")[1]) for f in FAULTS[name] if f.startswith("stm32_reboot_s=")]
+    early = [s for s in reboots if s < AT]
+    return (min(early) + 0.6 + 6.4 + 1.0) / TIME_SCALE if early else 0.0
 
 
 def _first_sent_s(truth: Path) -> float:
