@@ -169,7 +169,7 @@ def inspect_command(
 ) -> None:
     """Duration, messages and rates per topic, gaps, anomalies and metadata of an MCAP file,
     and its sync quality (drift, latency, residual percentiles, unmatched frames)."""
-    from collector.inspect import format_inspection, inspect_file
+    from collector.inspect import DAMAGED_CHUNK, format_inspection, inspect_file
     from collector.sync.quality import format_sync_quality, sync_quality
     from collector.sync.recording_io import read_matches
 
@@ -199,6 +199,14 @@ def inspect_command(
         typer.echo(json.dumps({**json.loads(result.to_json()), "sync": quality.to_dict()}))
     else:
         typer.echo("\n".join([*format_inspection(result), *format_sync_quality(quality)]))
+    damaged = result.anomalies.get(DAMAGED_CHUNK, 0)
+    if damaged:  # the last line says it: the counts above include suspect messages
+        typer.echo(
+            f"damaged: {damaged} chunks of {file} fail their CRC or do not decompress; their "
+            f"messages are counted above but may be wrong: `dronet-collect recover {file} -o "
+            "OUT.mcap` keeps the intact chunks",
+            err=as_json,
+        )
 
 
 @app.command("recover")

@@ -16,7 +16,8 @@ from mcap.reader import make_reader
 
 from collector.errors import RecordingError
 from collector.mcap_sink import READ_ERRORS
-from schemas.topics import CAMERA_FRAME, COLLECTOR_LOG, SCHEMA_LOG, STM32_PREFIX
+from formats.mcap_chunks import damaged_chunks
+from schemas.topics import CAMERA_FRAME, COLLECTOR_LOG, SCHEMA_LOG, STM32_PREFIX, SYNC_MATCH
 
 GAP_FACTOR = 5  # an interval this many median intervals or more is a gap...
 GAP_MIN_NS = 50_000_000  # ...and at least 50 ms
@@ -95,6 +96,7 @@ def inspect_stream(stream: IO[bytes], path: str) -> Inspection:
         reader = make_reader(stream)
         header = reader.get_header()
         summary = reader.get_summary()
+        damaged = damaged_chunks(stream, list(summary.chunk_indexes)) if summary else []
         times: dict[int, list[int]] = {}
         channels: dict[int, tuple[str, str, str]] = {}
         anomalies: Counter[str] = Counter()
@@ -112,6 +114,8 @@ def inspect_stream(stream: IO[bytes], path: str) -> Inspection:
             ends.see(channel.topic, anomaly, message.log_time)
             if channel.topic.startswith(STM32_PREFIX) and b'"supervisor"' in message.data:
                 _supervisor_anomaly(message.data, supervisor_info, anomalies)
+        if damaged:  # their messages are read and counted below, but may be wrong
+            anomalies[DAMAGED_CHUNK] = len(damaged)
         stream_end: Counter[str] = Counter()
         for kind, link, log_time in found:
             (stream_end if ends.after(link, log_time) else anomalies)[kind] += 1
@@ -169,6 +173,7 @@ class _LinkEnds:
 
 
 _TRUNCATED = "camera frame: truncated"
+DAMAGED_CHUNK = "mcap: chunk fails its CRC or does not decompress"
 _LINK_LINES = {  # /collector/log warnings about a link, by how they begin
     "disconnect: camera": "camera",
     "reconnect: camera": "camera",
@@ -187,6 +192,14 @@ def _anomaly(topic: str, encoding: str, schema: Any, data: bytes) -> tuple[str, 
         if status == "truncated":
             return _TRUNCATED, "camera"
         return None if status == "ok" else (f"camera frame: {status}", "")
+    if encoding == "json" and (topic.startswith(STM32_PREFIX) or topic == SYNC_MATCH):
+        try:
+            doc = json.loads(data)
+        except ValueError:
+            doc = None
+        if not isinstance(doc, dict):
+            return f"{topic}: undecodable JSON message", ""
+        return None
     if topic == COLLECTOR_LOG and schema is not None and schema.name == SCHEMA_LOG:
         try:
             log = Log.FromString(data)

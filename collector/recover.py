@@ -265,7 +265,10 @@ def recover_file(source: Path, target: Path) -> RecoveryReport:
 
     def write(out: IO[bytes]) -> None:
         with source.open("rb") as stream:
-            reports.append(recover_stream(stream, out))
+            try:
+                reports.append(recover_stream(stream, out))
+            except RecordingError as err:  # the line names the file
+                raise RecordingError(f"{str(source)!r}: {err}") from err
 
     try:
         write_atomically(target, write)

@@ -54,6 +54,18 @@ def iter_channel_messages(
         yield from _chunk_messages(chunk_records(record, index.chunk_start_offset), wanted)
 
 
+def damaged_chunks(stream: IO[bytes], chunk_indexes: Sequence[ChunkIndexLike]) -> list[str]:
+    """Why each chunk that does not read, decompress or match its CRC fails (file order)."""
+    problems = []
+    for index in chunk_indexes:
+        stream.seek(index.chunk_start_offset)
+        try:
+            chunk_records(stream.read(index.chunk_length), index.chunk_start_offset)
+        except ChunkError as err:
+            problems.append(str(err))
+    return problems
+
+
 def chunk_records(record: bytes, offset: int = 0) -> bytes:
     """The decompressed, CRC-checked records of one Chunk record (opcode included)."""
     if len(record) < _RECORD_HEAD.size + _CHUNK_HEAD.size:

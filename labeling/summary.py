@@ -41,3 +41,13 @@ def print_build_summary(outcome: BuildOutcome, console: Console | None = None) -
         f"({balance.target}); seed {outcome.config.seed}; split by {outcome.config.split.method}"
     )
     console.print(f"data card: {outcome.out / DATA_CARD_FILE}")
+    for acquisition in outcome.acquisitions:  # last: edits that changed nothing
+        unused = acquisition.report.unused_edits
+        if unused:
+            console.print(
+                f"warning: {len(unused)} edits of {acquisition.acquisition_id}.overrides.json "
+                f"match no frame of the recording (frame_seq {', '.join(map(str, unused[:5]))}"
+                f"{', ...' if len(unused) > 5 else ''}); they changed nothing",
+                highlight=False,
+                markup=False,
+            )

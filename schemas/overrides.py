@@ -46,21 +46,42 @@ def dump_overrides(overrides: Overrides) -> str:
     return json.dumps(doc, indent=1) + "\n"
 
 
+def _edit(key: object, value: object) -> tuple[int, FrameEdit]:
+    """One ``frames`` entry, its types checked as the JSON Schema says."""
+    if not isinstance(key, str) or not key.isdecimal():
+        raise ValueError(f"frame key {key!r} is not a frame_seq (a decimal integer)")
+    if not isinstance(value, dict):
+        raise ValueError(f"frame {key!r}: {value!r} is not an object")
+    unknown = set(value) - {"collision", "deleted"}
+    if unknown:
+        raise ValueError(f"unknown keys {sorted(unknown)!r} for frame {key!r}")
+    collision = value.get("collision")
+    if collision is not None and (isinstance(collision, bool) or collision not in (0, 1)):
+        raise ValueError(f"collision {collision!r} for frame {key!r} is not 0, 1 or null")
+    deleted = value.get("deleted", False)
+    if not isinstance(deleted, bool):
+        raise ValueError(f"deleted {deleted!r} for frame {key!r} is not true or false")
+    return int(key), FrameEdit(collision, deleted)
+
+
 def parse_overrides(text: str, *, source: str) -> Overrides:
-    """Parse a sidecar; ``source`` names the file in error messages."""
+    """Parse a sidecar, every type checked; ``source`` names the file in error messages."""
     try:
         doc = json.loads(text)
-        if doc.get("version") != OVERRIDES_VERSION:
-            raise ValueError(f"version {doc.get('version')!r}, expected {OVERRIDES_VERSION}")
-        frames: dict[int, FrameEdit] = {}
-        for key, value in doc["frames"].items():
-            unknown = set(value) - {"collision", "deleted"}
-            if unknown:
-                raise ValueError(f"unknown keys {sorted(unknown)!r} for frame {key!r}")
-            collision = value.get("collision")
-            if collision not in (None, 0, 1):
-                raise ValueError(f"collision {collision!r} for frame {key!r} is not 0, 1 or null")
-            frames[int(key)] = FrameEdit(collision, bool(value.get("deleted", False)))
-        return Overrides(str(doc["acquisition_id"]), frames)
-    except (ValueError, KeyError, TypeError, AttributeError) as err:
+        if not isinstance(doc, dict):
+            raise ValueError(f"a JSON {type(doc).__name__}, not an object")
+        unknown = set(doc) - {"version", "acquisition_id", "frames"}
+        if unknown:
+            raise ValueError(f"unknown keys {sorted(unknown)!r}")
+        version = doc.get("version")
+        if isinstance(version, bool) or version != OVERRIDES_VERSION:
+            raise ValueError(f"version {version!r}, expected {OVERRIDES_VERSION}")
+        if not isinstance(doc.get("acquisition_id"), str):
+            raise ValueError(f"acquisition_id {doc.get('acquisition_id')!r} is not a string")
+        frames = doc.get("frames")
+        if not isinstance(frames, dict):
+            raise ValueError(f"frames {frames!r} is not an object")
+        edits = dict(_edit(key, value) for key, value in frames.items())
+        return Overrides(doc["acquisition_id"], edits)
+    except ValueError as err:
         raise ConfigError(f"bad overrides file {source!r}: {err}") from err

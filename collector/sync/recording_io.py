@@ -25,6 +25,7 @@ from collector.sync import FrameTable, StateTable, SyncConfig
 from collector.sync.image_motion import ImageMotion
 from collector.sync.match import SyncMatch
 from formats.atomic import write_atomically
+from formats.mcap_chunks import damaged_chunks
 from schemas import topics
 from schemas.json_schemas import SYNC_MATCH_FILE, load_schema
 from schemas.json_time import with_ns_times
@@ -83,6 +84,16 @@ def read_recording(
     """
     try:
         with path.open("rb") as stream:
+            summary = make_reader(stream).get_summary()
+            damaged = damaged_chunks(stream, list(summary.chunk_indexes)) if summary else []
+            if damaged:
+                total = len(summary.chunk_indexes) if summary else 0
+                raise RecordingError(
+                    f"{str(path)!r}: {len(damaged)} of {total} chunks are damaged ({damaged[0]}); "
+                    f"`dronet-collect recover {path} -o OUT.mcap` keeps the intact ones, then "
+                    "resync OUT.mcap"
+                )
+            stream.seek(0)
             return _read(stream, progress, image_motion, path)
     except OSError as err:
         raise RecordingError(f"cannot read {str(path)!r}: {err}") from err
@@ -171,6 +182,13 @@ def _read(
             rows[by_topic[channel.topic].name].append(doc)
     if not frames:
         raise SyncError(f"no {topics.CAMERA_FRAME!r} messages: nothing to match")
+    for f in frames:  # a field of the wrong type is not our recording, never a silent drop
+        if not isinstance(f.get("status", "ok"), str):
+            raise RecordingError(
+                f"{str(path)!r}: frame {f.get('seq')!r} on {topics.CAMERA_FRAME!r} has status "
+                f"{f.get('status')!r}, not a string; pass a recording written by "
+                "`dronet-collect record`"
+            )
     frames.sort(key=lambda f: int(f["seq"]))
     motion = ImageMotion()
     shifts, means = [], []
@@ -360,7 +378,10 @@ def read_matches(path: Path) -> tuple[list[SyncMatch], dict[str, str]]:
                     if isinstance(record, Channel) and record.topic == topics.SYNC_MATCH:
                         channels.add(record.id)
                     elif isinstance(record, Message) and record.channel_id in channels:
-                        matches.append(SyncMatch.from_json(json.loads(record.data)))
+                        try:  # one bad message is counted by inspect, never ends the read
+                            matches.append(SyncMatch.from_json(json.loads(record.data)))
+                        except (ValueError, KeyError, TypeError, AttributeError):
+                            continue
                     elif isinstance(record, Metadata) and record.name == topics.META_SYNC:
                         sync_metadata = dict(record.metadata)
             except READ_ERRORS:

@@ -181,15 +181,18 @@ def parse_config(text: str, *, source: str = "<config>") -> BuildConfig:
         )
     defaults = BuildConfig()
     values: dict[str, Any] = {}
-    for name in top_names:
-        if name not in doc:
-            continue
-        if name in _SECTIONS:
-            values[name] = _section(name, _SECTIONS[name], doc[name])
-        else:
-            values[name] = _convert("", name, getattr(defaults, name), doc[name])
-    config = BuildConfig(**values)
-    validate(config)
+    try:
+        for name in top_names:
+            if name not in doc:
+                continue
+            if name in _SECTIONS:
+                values[name] = _section(name, _SECTIONS[name], doc[name])
+            else:
+                values[name] = _convert("", name, getattr(defaults, name), doc[name])
+        config = BuildConfig(**values)
+        validate(config)
+    except ConfigError as err:
+        raise ConfigError(f"config {source!r}: {err}") from err
     return config
 
 

@@ -37,6 +37,7 @@ class LabelReport:
     n_invalid_range: int  # kept, collision 0, range_valid False
     n_deleted: int  # dropped by the overrides sidecar
     n_forced: int  # collision label set by the overrides sidecar
+    unused_edits: tuple[int, ...] = ()  # frame_seqs the sidecar edits that the recording lacks
 
 
 def collision_labels(
@@ -82,7 +83,10 @@ def label_frames(
     kept["yaw_rate"] = yaw_rate_labels(kept["yaw_rate_dps"].to_numpy(dtype=np.float64), yaw)
     kept["collision_overridden"] = False
     n_deleted = n_forced = 0
+    unused: tuple[int, ...] = ()
     if overrides is not None and overrides.frames:
+        present = set(frames["frame_seq"].to_numpy().tolist())
+        unused = tuple(sorted(s for s in overrides.frames if s not in present))
         seqs = kept["frame_seq"].to_numpy()
         deleted = {s for s, e in overrides.frames.items() if e.deleted}
         forced = {s: e.collision for s, e in overrides.frames.items() if e.collision is not None}
@@ -106,5 +110,6 @@ def label_frames(
         n_invalid_range=int((~kept["range_valid"].to_numpy(dtype=bool)).sum()),
         n_deleted=n_deleted,
         n_forced=n_forced,
+        unused_edits=unused,
     )
     return kept.reset_index(drop=True), report

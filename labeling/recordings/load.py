@@ -20,7 +20,13 @@ from numpy.typing import NDArray
 
 from formats.mcap_chunks import iter_channel_messages
 from labeling.errors import DatasetError
-from labeling.recordings.states import JSON_DECODER, block_table_arrow, merge_blocks, state_table
+from labeling.recordings.states import (
+    JSON_DECODER,
+    FieldTypeError,
+    block_table_arrow,
+    merge_blocks,
+    state_table,
+)
 from schemas import topics
 from schemas.acquisition import Characteristics
 from schemas.errors import ConfigError
@@ -212,6 +218,10 @@ def load_acquisition(path: Path, *, with_states: bool = False) -> Acquisition:
         camera = {int(doc["seq"]): doc for doc in docs.get(topics.CAMERA_FRAME, [])}
         matches = {int(doc["frame_seq"]): doc for doc in docs.get(topics.SYNC_MATCH, [])}
         frames = frame_table(camera, matches)
+    except FieldTypeError as err:
+        raise DatasetError(
+            f"{str(path)!r}: {err}; pass a recording written by `dronet-collect record`"
+        ) from err
     except (KeyError, TypeError, ValueError) as err:
         raise _damaged(path, err) from err
     states = states_from_messages(raw, _block_topics(summary), path) if with_states else None
@@ -293,6 +303,9 @@ def frame_table(
     seqs = sorted(set(camera) & set(matches))
     cams = [camera[seq] for seq in seqs]
     found = [matches[seq] for seq in seqs]
+    for seq, cam in zip(seqs, cams, strict=True):
+        if not isinstance(cam.get("status"), str):
+            raise FieldTypeError(f"frame {seq}'s status is {cam.get('status')!r}, not a string")
 
     def ints(docs: list[dict[str, Any]], key: str) -> NDArray[np.int64]:
         return np.array([int(doc[key]) for doc in docs], dtype=np.int64).reshape(len(docs))
@@ -328,7 +341,14 @@ def load_overrides(recording: Path) -> Overrides | None:
     if not sidecar.is_file():
         return None
     try:
-        overrides = parse_overrides(sidecar.read_text(), source=str(sidecar))
+        overrides = parse_overrides(sidecar.read_bytes().decode("utf-8"), source=str(sidecar))
+    except UnicodeDecodeError as err:
+        raise DatasetError(
+            f"bad overrides file {str(sidecar)!r}: not UTF-8 text (byte {err.start}); fix or "
+            "delete the file"
+        ) from err
+    except OSError as err:
+        raise DatasetError(f"cannot read {str(sidecar)!r}: {err.strerror or err}") from err
     except ConfigError as err:
         raise DatasetError(f"{err}; fix or delete the file") from err
     if overrides.acquisition_id != acquisition_id_of(recording):
@@ -371,5 +391,9 @@ def states_from_messages(
     docs = decode_topics({t: raw[t] for t in block_topics if t in raw}, path)
     try:
         return state_table(docs, block_topics)
+    except FieldTypeError as err:
+        raise DatasetError(
+            f"{str(path)!r}: {err}; pass a recording written by `dronet-collect record`"
+        ) from err
     except (KeyError, TypeError, ValueError) as err:
         raise _damaged(path, err) from err

@@ -23,13 +23,27 @@ JSON_DECODER = msgspec.json.Decoder()  # what json.loads returns, ~2x faster on 
 _ROW_KEYS = ("tick", "epoch", "host_receive_ns")
 
 
+class FieldTypeError(ValueError):
+    """A log block variable that is not a number (or null): the file is intact, its content
+    is not ours."""
+
+
+def _number(value: Any, field: str, index: int) -> Any:
+    if value is None or (isinstance(value, int | float) and not isinstance(value, bool)):
+        return value
+    raise FieldTypeError(
+        f"log block variable {field!r} of message {index} is {value!r}, not a number"
+    )
+
+
 def _block_columns(docs: list[dict[str, Any]]) -> dict[str, list[Any]]:
     """One block's messages as columns (every message of a block has the block's variables)."""
     columns: dict[str, list[Any]] = {k: [int(doc[k]) for doc in docs] for k in _ROW_KEYS}
     for group, values in docs[0].items():
         if isinstance(values, dict):
             for name in values:
-                columns[f"{group}.{name}"] = [doc[group][name] for doc in docs]
+                field = f"{group}.{name}"
+                columns[field] = [_number(doc[group][name], field, i) for i, doc in enumerate(docs)]
     return columns
 
 
