@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 import shutil
 from collections import Counter
+from datetime import UTC, datetime
 from pathlib import Path
 
 import pytest
@@ -108,6 +109,8 @@ def test_write_the_table() -> None:
     for case in CASES:
         by_command.setdefault(case.command, Counter())[RESULTS[case.id]] += 1
     rows = [
+        f"Last run: {datetime.now(UTC):%Y-%m-%d %H:%M} UTC, {len(CASES)} cases.",
+        "",
         "| subcommand | cases | exit 2, one line | exit 0/3, reported | failed |",
         "|---|---|---|---|---|",
     ]
