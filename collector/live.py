@@ -1,5 +1,5 @@
-"""Adapter. One live link to the drone (radio + camera, up for a session) whose frames, log samples
-and link events go in arrival order to every subscriber, on the dispatching thread."""
+"""Adapter. One live link to the drone (radio + camera, up for a session) whose frames, log samples,
+link events and sent setpoints go in arrival order to every subscriber, on the dispatch thread."""
 
 from __future__ import annotations
 
@@ -12,6 +12,7 @@ from typing import Protocol
 
 from collector.camera.client import CameraClient
 from collector.camera.frame import DecodedFrame, DecoderCounters
+from collector.pilot.loop import SentSetpoint
 from collector.radio import RadioClient, RadioSample
 from collector.session import LogEvent
 from schemas.wire import LOG_BLOCKS, LogBlockSpec
@@ -20,7 +21,7 @@ IDLE_POLL_S = 0.05  # a subscriber's ``idle`` runs at least this often (chunk ag
 BATCH_EVENTS = 256  # events delivered per hold of the dispatch lock
 
 
-LinkEvent = RadioSample | DecodedFrame | LogEvent
+LinkEvent = RadioSample | DecodedFrame | LogEvent | SentSetpoint
 
 
 class _Detach:
@@ -97,6 +98,10 @@ class LiveLink:
     def post(self, level: str, text: str) -> None:
         """A link event (``/collector/log``), in order with the data."""
         self._events.put(LogEvent(level, text, time.time_ns()))
+
+    def publish(self, event: LinkEvent) -> None:
+        """An event from this side of the link (a sent setpoint), in order with the data."""
+        self._events.put(event)
 
     def subscribe(self, subscriber: Subscriber) -> None:
         with self._dispatch:

@@ -132,10 +132,19 @@ class PilotRun:
             out["device"] = getattr(self.source, "pad_name", "")
         return out
 
-    def start(self, commander_link: Provider) -> None:
+    def start(
+        self,
+        commander_link: Provider,
+        *,
+        wrap: Callable[[PilotSource], PilotSource] | None = None,
+    ) -> None:
+        """Send setpoints from now on; ``wrap`` layers another source over the chosen one (a
+        web page's buttons)."""
         if self.source is None:
             self.prepare()
         assert self.source is not None
+        if wrap is not None:
+            self.source = wrap(self.source)
         self._loop = SetpointLoop(
             self.source,
             FlightSafety(self.settings.mapping.flight, source=self.source.name),

@@ -1,26 +1,27 @@
 """Adapter. The collection station: one live link for the session, acquisitions started and stopped
-on it (Record / Stop, Keep / Discard), the console fed without ever blocking the link."""
+on it (Record / Stop, Keep / Discard), its pilot, the console fed without ever blocking the link."""
 
 from __future__ import annotations
 
 import datetime as dt
 import threading
-import time
 import traceback
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Protocol
 
 import viser
 
 from collector.acquisition import Acquisition
 from collector.live import LinkConfig, LiveLink
 from collector.matching import MatchMessage
+from collector.pilot.run import PilotSettings
 from collector.session import RecordConfig
 from collector.sync.online import recorder_matcher
-from dronet_collect.station.console import ConsoleFeed, LiveMatcher, caption, label_text
+from dronet_collect.station.cards import Summary
+from dronet_collect.station.console import ConsoleFeed, ConsoleThread, PageMatches, label_text
+from dronet_collect.station.fly import StationPilot
 from dronet_collect.station.monitor import Monitor
 from dronet_collect.station.session import (
     SessionFolder,
@@ -30,36 +31,17 @@ from dronet_collect.station.session import (
     describe_file,
     time_scale_of,
 )
-from dronet_collect.station.view import Callbacks, ConsoleView, Summary
+from dronet_collect.station.view import Callbacks, ConsoleView
 from labeling.build.config import BuildConfig
 from schemas import topics
 from schemas.acquisition import Characteristics
 from schemas.errors import ConfigError, DronetError
 
 WINDOW_S = 20.0  # plots show the last 20 s
-FRAME_PERIOD_S = 0.005  # the console thread's longest wait for a new frame
-PLOT_PERIOD_S = 0.2
-PATH_PERIOD_S = 1.0
-FRUSTUM_PERIOD_S = 0.5
-LABEL_PERIOD_S = 0.25
-
-
-class Pilot(Protocol):
-    """What the station needs from the pilot layer (arm, take off, land, kill, page keys)."""
-
-    def arm(self) -> None: ...
-
-    def take_off(self) -> None: ...
-
-    def land(self) -> None: ...
-
-    def kill(self) -> None: ...
-
-    def set_keys(self, held: str) -> None: ...
-
-    def status_line(self) -> str: ...
-
-    def close(self) -> None: ...
+NO_PILOT = (
+    "**no pilot** (`--pilot none`): this station sends no setpoints; whoever flies holds the "
+    "kill. Fly from here with `collect --pilot keyboard|gamepad|autopilot`."
+)
 
 
 @dataclass
@@ -72,6 +54,7 @@ class StationConfig:
     host: str = "127.0.0.1"
     port: int = 0
     connect_timeout_s: float = 10.0
+    pilot: PilotSettings | None = None  # None: someone else flies (--pilot none)
 
 
 @dataclass
@@ -84,24 +67,23 @@ class _Recording:
 class Station:
     """The running station; public methods are what the page's controls call."""
 
-    def __init__(self, config: StationConfig, *, pilot: Pilot | None = None) -> None:
+    def __init__(self, config: StationConfig) -> None:
         self.config = config
         self.folder = SessionFolder(config.out)
         self.folder.create()
         self._lock = threading.RLock()
-        self._match_lock = threading.Lock()
-        self._stop = threading.Event()
-        self.pilot = pilot
         self.link = LiveLink(
             LinkConfig(
                 config.radio_uri, config.camera_uri, connect_timeout_s=config.connect_timeout_s
             )
         )
+        self.pilot = StationPilot(config.pilot, self.link) if config.pilot is not None else None
         time_scale = time_scale_of(config.records)
         self.monitor = Monitor(config.build, blocks=self.link.config.blocks, time_scale=time_scale)
         self.feed = ConsoleFeed()
-        self._live: LiveMatcher | None = self._new_live_matcher()
-        self._live_matches: list[MatchMessage] = []
+        self.matches = PageMatches(
+            self.monitor, lambda: recorder_matcher(self.link.config.blocks, config.records)
+        )
         self.recording: _Recording | None = None
         self.summary: Summary | None = None
         self.pending: str | None = None  # stopped, not yet kept or discarded
@@ -127,6 +109,7 @@ class Station:
             window_s=WINDOW_S,
         )
         self.server.on_client_disconnect(lambda _client: self._client_left())
+        self.server.on_client_connect(lambda _client: self._client_came())
         remembered = self.folder.last_characteristics()
         if remembered is not None:
             self.view.set_form(remembered)
@@ -134,7 +117,9 @@ class Station:
             if entry.status in (Status.KEPT, Status.DISCARDED):
                 self.characteristics[entry.acquisition_id] = describe_file(entry.path)
         self._render_session()
-        self._console = threading.Thread(target=self._console_loop, name="console", daemon=True)
+        self._console = ConsoleThread(
+            self.feed, self.monitor, self.view, self.matches, self._render_status, WINDOW_S
+        )
 
     # ------------------------------------------------------------------ lifetime
     @property
@@ -142,25 +127,29 @@ class Station:
         return int(self.server.get_port())
 
     def connect(self, cancel: threading.Event | None = None) -> None:
+        """Open the pilot's source (no gamepad: fails first), the link, then send setpoints."""
+        if self.pilot is not None:
+            self.pilot.prepare()
         self.link.connect(cancel=cancel)
         self.link.subscribe(self.feed)
+        if self.pilot is not None:
+            self.pilot.start()
         self.link.start()
         self._console.start()
 
-    def close(self) -> None:
-        """Finish a running acquisition (complete file), then stop everything."""
+    def close(self, reason: str = "station stop") -> None:
+        """Land a flying drone, finish a running acquisition (complete file, the landing in
+        it), then stop everything."""
+        if self.pilot is not None:
+            self.pilot.land_then_close(reason)
         with self._lock:
             if self.recording is not None:
                 try:
                     self.stop()
                 except DronetError as err:
                     self.monitor.log_lines.append(f"error: {err}")
-        if self.pilot is not None:
-            self.pilot.close()
         self.link.close()
-        self._stop.set()
-        if self._console.is_alive():
-            self._console.join(timeout=5)
+        self._console.stop()
         self.server.stop()
 
     # ------------------------------------------------------------------ controls
@@ -178,6 +167,8 @@ class Station:
                 name: dict(r) for name, r in self.config.records.items()
             }
             records[topics.META_ACQUISITION] = characteristics.to_metadata()
+            if self.pilot is not None:
+                records[topics.META_PILOT] = self.pilot.metadata()
             record_config = RecordConfig(
                 radio_uri=self.config.radio_uri,
                 camera_uri=self.config.camera_uri,
@@ -185,6 +176,7 @@ class Station:
                 name=acq,
                 metadata=records,
                 blocks=self.link.config.blocks,
+                pilot=self.config.pilot,
             )
             matches: deque[Sequence[MatchMessage]] = deque()
             acquisition = Acquisition(
@@ -193,10 +185,7 @@ class Station:
                 recorder_matcher(record_config.blocks, records),
                 on_matches=matches.append,
             )
-            with self._match_lock:
-                self._live = None
-                self._live_matches = []
-                self.monitor.start_tally()
+            self.matches.start_recording(matches)
             self.recording = _Recording(acquisition, acq, matches)
             self.summary = None
             self.characteristics[acq] = describe(characteristics)
@@ -217,10 +206,7 @@ class Station:
             try:
                 result = rec.acquisition.finish()
             finally:
-                with self._match_lock:
-                    self._drain_matches(rec)
-                    tally = self.monitor.end_tally()
-                    self._live = self._new_live_matcher()
+                tally = self.matches.stop_recording()
             n = result.frames
             labelled = tally.labelled if tally else 0
             matched = sum(
@@ -263,7 +249,7 @@ class Station:
             return
         self.pilot.kill()
 
-    def set_keys(self, held: str) -> None:
+    def set_keys(self, held: Sequence[str]) -> None:
         if self.pilot is not None:
             self.pilot.set_keys(held)
 
@@ -283,10 +269,17 @@ class Station:
         return call
 
     def _client_left(self) -> None:
-        """A tab closed: released keys only (never a kill); the page says so."""
-        if self.pilot is not None:
-            self.pilot.set_keys("")
+        """A tab closed: its keys released (never a kill); the last one: see ``StationPilot``."""
         self.link.post("info", "console: a browser tab disconnected (not a kill)")
+        if self.pilot is not None:
+            if self.server.get_clients():
+                self.pilot.set_keys(())
+            else:
+                self.pilot.page_left()
+
+    def _client_came(self) -> None:
+        if self.pilot is not None:
+            self.pilot.page_back()
 
     def _guard(self, action: Callable[[], object]) -> Callable[[], None]:
         """A control that reports failures in the page (a bug also keeps its traceback)."""
@@ -320,16 +313,6 @@ class Station:
             raise ConfigError(f"date {values['date']!r} is not YYYY-MM-DD") from err
         return Characteristics.from_metadata(values)
 
-    def _new_live_matcher(self) -> LiveMatcher:
-        return LiveMatcher(recorder_matcher(self.link.config.blocks, self.config.records))
-
-    def _drain_matches(self, rec: _Recording) -> None:
-        found: list[MatchMessage] = []
-        while rec.matches:
-            found.extend(rec.matches.popleft())
-        if found:
-            self.monitor.add_matches(found)
-
     def _render_session(self) -> None:
         recording = self.recording is not None
         self.view.set_recording(recording)
@@ -349,70 +332,6 @@ class Station:
             ]
         self.view.render_acquisitions(entries, self.characteristics)
 
-    # ------------------------------------------------------------------ console thread
-    def _console_loop(self) -> None:
-        next_plot = next_path = next_frustum = next_label = 0.0
-        shown_seq = shown_labels = -1
-        while not self._stop.is_set():
-            self.feed.frame.wait(FRAME_PERIOD_S)
-            self.feed.frame.clear()
-            try:
-                now_s = time.monotonic()
-                label = now_s >= next_label
-                if label:
-                    next_label = now_s + LABEL_PERIOD_S
-                self._console_turn(label)
-                latest = self.monitor.latest
-                if latest is not None and latest.seq != shown_seq:
-                    shown_seq = latest.seq
-                    self.view.render_frame(
-                        latest.seq, latest.jpeg, caption(self.monitor, latest.seq)
-                    )
-                now_s = time.monotonic()
-                if now_s >= next_plot:
-                    next_plot = now_s + PLOT_PERIOD_S
-                    now = time.time_ns()
-                    self.view.render_plots(self.monitor.window(now, WINDOW_S))
-                    self.view.render_sync(self.monitor.link_status(now))
-                    self._render_status()
-                if now_s >= next_path:
-                    next_path = now_s + PATH_PERIOD_S
-                    found = self.monitor.tally_series()
-                    if found is not None and found[0] != shown_labels:
-                        shown_labels = found[0]
-                        self.view.render_labels(*found[1])
-                    self.view.render_path(*self.monitor.path_points())
-                if now_s >= next_frustum:
-                    next_frustum = now_s + FRUSTUM_PERIOD_S
-                    self.view.render_frustum(
-                        self.monitor.pose, latest.jpeg if latest is not None else b""
-                    )
-            except Exception as err:  # noqa: BLE001 - the console must outlive a bad frame
-                self.monitor.log_lines.append(f"console error: {err!r}")
-                traceback.print_exc()
-
-    def _console_turn(self, label: bool) -> None:
-        """Take the feed's events; label the matched frames when ``label`` (batched: the
-        build's code costs per call, not per frame)."""
-        events = self.feed.events
-        while events:
-            event = events.popleft()
-            self.monitor.add(event)
-            with self._match_lock:
-                if self._live is not None:
-                    found = self._live.add(event)
-                    if found:
-                        self._live_matches.extend(found)
-        if not label:
-            return
-        with self._match_lock:
-            if self._live_matches:
-                found, self._live_matches = self._live_matches, []
-                self.monitor.add_matches(found)
-            rec = self.recording
-            if rec is not None:
-                self._drain_matches(rec)
-
     def _render_status(self) -> None:
         rec = self.recording
         link = "link **up**" if self.link.losses == 0 else f"link up ({self.link.losses} losses)"
@@ -422,6 +341,10 @@ class Station:
             state = "not recording"
         pilot = self.pilot.status_line() if self.pilot is not None else "pilot: none"
         self.view.render_markdown(self.view.status, f"{link} · {state} · {pilot}")
+        self.view.render_markdown(
+            self.view.fly_status,
+            self.pilot.fly_text() if self.pilot is not None else NO_PILOT,
+        )
         text = label_text(self.monitor, rec.acquisition_id if rec is not None else None)
         if text is not None:
             self.view.render_markdown(self.view.label_info, text)

@@ -68,11 +68,28 @@ def collect_command(
     connect_timeout: Annotated[
         float, typer.Option(min=0.1, help="Seconds to wait for each link to answer.")
     ] = 10.0,
+    pilot: Annotated[
+        str,
+        typer.Option(
+            help="Who flies: none (someone else, e.g. cfclient), keyboard (this page's keys), "
+            "gamepad (SDL2), autopilot (from the ToF and camera; a test mode on a real drone). "
+            "Kill: the red button or K / space on the page, the pad's kill button, or a second "
+            "Ctrl-C (the first one lands, then stops)."
+        ),
+    ] = "none",
+    pilot_config: Annotated[
+        Path | None,
+        typer.Option(
+            exists=True, dir_okay=False, help="Gamepad mapping TOML (`map-controls` writes one)."
+        ),
+    ] = None,
 ) -> None:
     """Fly, watch and record a session's acquisitions in one web page (Record / Stop, then
     Keep / Discard). Closing the page is not a kill: K or the red button is."""
     from collector.metadata import build_metadata
+    from collector.pilot.run import AUTOPILOT_ON_A_DRONE, PilotKind, pilot_settings
     from dronet_collect.station.app import Station, StationConfig  # viser, cflib: only here
+    from dronet_collect.station.fly import station_kind
     from formats.address import check_listen_address
     from labeling.cli import load_config
     from schemas import topics
@@ -84,11 +101,23 @@ def collect_command(
     records = build_metadata(meta or [], None, source="--meta", today="")
     form = {k: v for k, v in records.pop(topics.META_ACQUISITION, {}).items() if v}
     build = load_config(config, None)
+    settings = pilot_settings(
+        station_kind(pilot),
+        mapping_toml=pilot_config.read_text() if pilot_config is not None else None,
+        mapping_source=str(pilot_config),
+        metadata={**records, topics.META_ACQUISITION: form},
+    )
+    on_a_drone = not radio.startswith("udp://")
+    if settings is not None and settings.kind is PilotKind.AUTOPILOT and on_a_drone:
+        typer.echo(f"dronet-collect: warning: {AUTOPILOT_ON_A_DRONE}", err=True)
     if host != LOOPBACK:
         typer.echo(f"warning: serving on {host!r}, reachable from other machines", err=True)
     stop = threading.Event()
+    station: Station | None = None
 
-    def _on_signal(_signum: int, _frame: FrameType | None) -> None:
+    def _on_signal(signum: int, _frame: FrameType | None) -> None:
+        if stop.is_set() and station is not None and station.pilot is not None:
+            station.pilot.request_kill(f"a second {signal.Signals(signum).name}")
         stop.set()
 
     signal.signal(signal.SIGTERM, _on_signal)
@@ -103,6 +132,7 @@ def collect_command(
             host=host,
             port=port,
             connect_timeout_s=connect_timeout,
+            pilot=settings,
         )
     )
     try:
@@ -122,5 +152,5 @@ def collect_command(
         if bridge is not None:
             bridge.close()
     finally:
-        station.close()
+        station.close(f"station stop ({'signal' if stop.is_set() else 'error'})")
     typer.echo(f"session {out}: {dt.datetime.now(dt.UTC):%H:%M:%S} stopped")

@@ -15,6 +15,7 @@ from numpy.typing import NDArray
 
 from collector import messages
 from collector.camera.frame import DecodedFrame, FrameStatus
+from collector.live import LinkEvent
 from collector.matching import MatchMessage
 from collector.radio import RadioSample
 from collector.session import LogEvent
@@ -167,13 +168,14 @@ class Monitor:
         self.samples_seen = 0
 
     # ------------------------------------------------------------------ feeding
-    def add(self, event: RadioSample | DecodedFrame | LogEvent) -> None:
+    def add(self, event: LinkEvent) -> None:
+        """One link event (sent setpoints are the pilot's: not shown here)."""
         with self._lock:
             if isinstance(event, RadioSample):
                 self._sample(event)
             elif isinstance(event, DecodedFrame):
                 self._frame(event)
-            else:
+            elif isinstance(event, LogEvent):
                 self.log_lines.append(f"{event.level}: {event.text}")
 
     def _sample(self, s: RadioSample) -> None:

@@ -1,12 +1,9 @@
-"""Adapter. The viser page of ``dronet-collect collect``: one shared GUI (every tab, and a
-reloaded tab, shows the same state), the live frame as received (JPEG bytes unchanged),
-scrolling uPlot plots, the 3-D path, the acquisition form, list and summary, fly controls.
-"""
+"""Adapter. The viser page of ``dronet-collect collect``: one shared GUI (every tab and a reload
+show the same state), the live frame as received (JPEG bytes unchanged), uPlot plots, the 3-D
+path, the acquisition form, list and summary, fly controls (texts: ``cards``)."""
 
 from __future__ import annotations
 
-import html
-import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, cast
@@ -15,8 +12,9 @@ import numpy as np
 import viser
 import viser.uplot as uplot
 from numpy.typing import NDArray
-from viser._messages import RunJavascriptMessage
 
+from dronet_collect.station.cards import Summary, acquisitions_html, summary_html, sync_markdown
+from dronet_collect.station.page_keys import held_keys, install_keys_script
 from dronet_collect.station.session import Entry
 from labeling.browse.state import camera_pose
 from labeling.browse.view import show_jpeg
@@ -31,53 +29,9 @@ from schemas.acquisition import (
 )
 from schemas.wire import IMAGE_HEIGHT, IMAGE_WIDTH
 
-FLY_KEYS = "wasdqerf"  # held: forward/left/back/right, yaw left/right, up/down
-KEY_REFRESH_MS = 200  # the page re-sends held keys this often; silence = released
 PATH_COLOR = (30, 110, 230)
 COLLISION_COLOR = (220, 40, 40)
 FRUSTUM_FOV_V_DEG = 60.0
-
-_KEYS_JS = """
-if (window.__dronetKeys) return; window.__dronetKeys = true;
-const UUID = %(uuid)s, FLY = new Set(%(keys)s.split(""));
-const held = new Set(); let n = 0;
-function send() {
-  const m = window.__viserMutable;
-  if (!m) return;
-  n += 1;
-  m.sendMessage({type: "GuiUpdateMessage", uuid: UUID,
-                 updates: {value: Array.from(held).sort().join("") + "|" + n}});
-}
-function typing(e) {
-  const t = e.target;
-  return t && (t.tagName === "INPUT" || t.tagName === "TEXTAREA" || t.isContentEditable);
-}
-window.addEventListener("keydown", (e) => {
-  const k = e.key.toLowerCase();
-  if (!FLY.has(k) || typing(e) || e.ctrlKey || e.metaKey || e.altKey) return;
-  if (!held.has(k)) { held.add(k); send(); }
-}, true);
-window.addEventListener("keyup", (e) => {
-  if (held.delete(e.key.toLowerCase())) send();
-}, true);
-function releaseAll() { if (held.size) { held.clear(); send(); } }
-window.addEventListener("blur", releaseAll);
-document.addEventListener("visibilitychange", () => { if (document.hidden) releaseAll(); });
-setInterval(() => { if (held.size) send(); }, %(refresh)d);
-"""
-
-
-@dataclass(frozen=True, slots=True)
-class Summary:
-    acquisition_id: str
-    seconds: float
-    frames: int
-    matched_share: float
-    collision_share: float
-    zero_yaw_share: float
-    anomalies: int
-    link_losses: int
-    decided: str = ""  # "", "kept", "discarded"
 
 
 @dataclass
@@ -90,16 +44,8 @@ class Callbacks:
     arm: Callable[[], None]
     take_off: Callable[[], None]
     land: Callable[[], None]
-    keys: Callable[[str], None]  # the held fly keys, e.g. "qw"; "" = none
+    keys: Callable[[Sequence[str]], None]  # the held page keys (canonical names); () = none
     form_changed: Callable[[], None]
-
-
-def _pct(x: float) -> str:
-    return "–" if x != x else f"{100.0 * x:.1f} %"
-
-
-def _num(x: float, fmt: str) -> str:
-    return "–" if x != x else format(x, fmt)
 
 
 class ConsoleView:
@@ -126,8 +72,9 @@ class ConsoleView:
         self.status = gui.add_markdown("**connecting…**")
         self.kill = gui.add_button("KILL (K) — motors off now", color="red")
         self.kill_note = gui.add_markdown(
-            "Kill: **K** or the red button, any time. Closing or reloading this tab is **not** a "
-            "kill: the recording and the pilot's setpoints go on."
+            "Kill: **K**, **space** or the red button, any time. Closing or reloading this tab "
+            "is **not** a kill: the recording and the setpoints go on (a drone flown from this "
+            "page lands when no tab is back within 2 s)."
         )
         self.image = gui.add_image(
             np.zeros((IMAGE_HEIGHT, IMAGE_WIDTH, 3), np.uint8), label="camera", format="jpeg"
@@ -141,6 +88,17 @@ class ConsoleView:
         self.discard = gui.add_button(
             "Discard (moves to discarded/)", color="orange", visible=False
         )
+        with gui.add_folder("fly"):
+            self.fly_status = gui.add_markdown("")
+            self.arm = gui.add_button("arm / disarm (M)")
+            self.take_off = gui.add_button("take off (T)")
+            self.land = gui.add_button("land (L)")
+            gui.add_markdown(
+                "`--pilot keyboard` (hold): **W/S** forward/back, **A/D** yaw left/right, "
+                "**Q/E** sideways, **R/F** up/down, **Shift** full stick. Releasing every key = "
+                "zero rates (hover)."
+            )
+            self.keys = gui.add_text("held keys", "", visible=False)
         with gui.add_folder("characteristics (next acquisition)"):
             self.f_scenario = gui.add_dropdown("scenario", [s.value for s in Scenario])
             self.f_path = gui.add_dropdown("path", [p.value for p in PathKind])
@@ -152,16 +110,6 @@ class ConsoleView:
             self.f_date = gui.add_text("date", "", hint="YYYY-MM-DD; empty = today (UTC)")
             self.f_pilot = gui.add_text("pilot", "")
             self.f_notes = gui.add_text("notes", "")
-        with gui.add_folder("fly"):
-            self.fly_status = gui.add_markdown("")
-            self.arm = gui.add_button("arm")
-            self.take_off = gui.add_button("take off (T)")
-            self.land = gui.add_button("land (L)")
-            gui.add_markdown(
-                "Keyboard (hold): **W/S** forward/back, **A/D** left/right, **Q/E** yaw "
-                "left/right, **R/F** up/down. Releasing every key = zero rates."
-            )
-            self.keys = gui.add_text("held keys", "", visible=False)
         with gui.add_folder("session"):
             self.acquisitions = gui.add_html("")
             self.log = gui.add_markdown("")
@@ -208,14 +156,15 @@ class ConsoleView:
         self.land.on_click(lambda _e: cb.land())
         for key, label, action in (
             ("K", "kill", cb.kill),
+            ("M", "arm / disarm", cb.arm),
             ("T", "take off", cb.take_off),
             ("L", "land", cb.land),
         ):
             gui.add_command(label, hotkey=cast(Any, key)).on_trigger(_ignore_event(action))
-        self.keys.on_update(lambda _e: cb.keys(str(self.keys.value).split("|", 1)[0]))
+        self.keys.on_update(lambda _e: cb.keys(held_keys(str(self.keys.value))))
         for handle in self._form_handles():
             handle.on_update(lambda _e: cb.form_changed())
-        self._install_keys_script()
+        install_keys_script(self.server, self.keys)
 
         scene = self.server.scene
         scene.configure_environment_map(hdri=None)
@@ -241,14 +190,6 @@ class ConsoleView:
             cast_shadow=False,
             receive_shadow=False,
         )
-
-    def _install_keys_script(self) -> None:
-        source = _KEYS_JS % {
-            "uuid": json.dumps(self.keys._impl.uuid),
-            "keys": json.dumps(FLY_KEYS),
-            "refresh": KEY_REFRESH_MS,
-        }
-        self.server.gui._websock_interface.queue_message(RunJavascriptMessage(source=source))
 
     def _plot(
         self, title: str, y: tuple[float, float], *lines: tuple[str, str]
@@ -369,15 +310,7 @@ class ConsoleView:
             handle.content = content
 
     def render_sync(self, s: dict[str, float]) -> None:
-        self.render_markdown(
-            self.sync,
-            f"**link** log {_num(s['log_pct'], '.0f')} % of expected (loss "
-            f"{_num(s['loss_pct'], '.1f')} %) · camera {_num(s['fps'], '.1f')} fps · last frame "
-            f"{_num(s['frame_age_s'], '.2f')} s ago  \n"
-            f"**sync** tick rate {_num(s['tick_hz'], '.2f')} Hz · epoch "
-            f"{_num(s['epoch'], '.0f')} · drift {_num(s['drift_ppm'], '.0f')} ppm · unmatched "
-            f"{_num(s['unmatched_pct'], '.1f')} %",
-        )
+        self.render_markdown(self.sync, sync_markdown(s))
 
     def render_summary(self, summary: Summary | None, pending: bool) -> None:
         with self.server.atomic():
@@ -385,27 +318,11 @@ class ConsoleView:
             if summary is None:
                 self.summary.content = ""
                 return
-            decided = f" — <b>{summary.decided}</b>" if summary.decided else ""
-            self.summary.content = (
-                f"<div id='summary-card' style='border:1px solid #aaa;border-radius:6px;"
-                f"padding:6px;margin:4px 8px'><b>{html.escape(summary.acquisition_id)}</b>"
-                f"{decided}<br>duration {summary.seconds:.1f} s · frames {summary.frames}<br>"
-                f"matched {_pct(summary.matched_share)} · collision "
-                f"{_pct(summary.collision_share)} · zero yaw {_pct(summary.zero_yaw_share)}<br>"
-                f"anomalies {summary.anomalies} · link losses {summary.link_losses}</div>"
-            )
+            self.summary.content = summary_html(summary)
 
     def render_acquisitions(self, entries: Sequence[Entry], notes: dict[str, str]) -> None:
-        rows = "".join(
-            f"<tr><td>{html.escape(e.acquisition_id)}</td><td>{e.status.value}</td>"
-            f"<td>{html.escape(notes.get(e.acquisition_id, ''))}</td></tr>"
-            for e in entries
-        )
-        content = (
-            "<table id='acquisitions' style='width:100%;font-size:0.85em'><tr><th>id</th>"
-            f"<th>status</th><th>characteristics</th></tr>{rows}</table>"
-            if entries
-            else "<i>no acquisition yet in this session</i>"
+        content = acquisitions_html(
+            [(e.acquisition_id, e.status.value, notes.get(e.acquisition_id, "")) for e in entries]
         )
         if self.acquisitions.content != content:
             self.acquisitions.content = content

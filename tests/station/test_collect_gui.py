@@ -15,8 +15,6 @@ from schemas import topics
 from tests.station.conftest import Page, Station, run_cli, start_emulator, wait_for
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
-ROOT = Path(__file__).resolve().parents[2]
-ARTIFACTS = ROOT / "test-artifacts"  # collect.png: the README's picture (copied to docs/)
 # A rule other than the defaults, for the page and for build: the page must follow --config.
 CONFIG = """
 [collision]
@@ -84,11 +82,6 @@ def test_record_keep_discard_and_labels_equal_the_build(
         page.click("● Record")
         page.wait_text("REC acq-001")
         time.sleep(RECORD_S)
-        ARTIFACTS.mkdir(exist_ok=True)
-        page.page.evaluate(
-            "() => document.querySelectorAll('[role=alert]').forEach(e => e.remove())"
-        )
-        page.page.screenshot(path=str(ARTIFACTS / "collect.png"))
         page.click("■ Stop")
         _wait_summary(page, "acq-001")
         # The acquisition's labels as the page plots them, by frame (NaN: dropped by build).
