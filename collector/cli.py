@@ -253,7 +253,23 @@ def map_controls_command(
     """Map a new gamepad: move each stick and press each button when asked; writes OUT, for
     `record --pilot gamepad --pilot-config OUT`."""
     from collector.pilot.map_controls import map_controls, write_mapping
+    from formats.outputs import check_output
 
+    def is_mapping(path: Path) -> bool:  # what write_mapping writes first
+        try:
+            with path.open("rb") as stream:
+                return stream.read(30) == b"# dronet-collect pilot mapping"
+        except OSError:
+            return False
+
+    check_output(  # before the questions: an answer never goes over someone's file
+        out,
+        [],
+        option="--out",
+        overwrite=True,
+        kind="a mapping map-controls wrote",
+        ours=is_mapping,
+    )
     mapping = map_controls(
         device=device, joystick=joystick, prompt=lambda text: typer.echo(text), timeout_s=timeout
     )

@@ -669,6 +669,24 @@ def _overlaps(c: _Cases) -> None:
         names="--out",
         output="-",
     )
+    c.add(
+        "map-controls",
+        "--out an existing text file",
+        "--out",
+        "{d}/notes.txt",
+        setup=write("notes.txt", "mine"),
+        names="--out",
+        output="-",
+    )
+    c.add(
+        "map-controls",
+        "--out a folder",
+        "--out",
+        "{d}/f",
+        setup=write("f/x", "mine"),
+        names="--out",
+        output="-",
+    )
     # --overwrite replaces what the same command wrote, and says so
     c.add(
         "build",
