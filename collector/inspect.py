@@ -15,7 +15,7 @@ from google.protobuf.message import DecodeError
 from mcap.reader import make_reader
 
 from collector.errors import RecordingError
-from collector.mcap_sink import READ_ERRORS
+from collector.mcap_sink import READ_ERRORS, read_problem
 from formats.mcap_chunks import damaged_chunks
 from schemas.topics import CAMERA_FRAME, COLLECTOR_LOG, SCHEMA_LOG, STM32_PREFIX, SYNC_MATCH
 
@@ -121,10 +121,14 @@ def inspect_stream(stream: IO[bytes], path: str) -> Inspection:
             (stream_end if ends.after(link, log_time) else anomalies)[kind] += 1
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
     except READ_ERRORS as err:
-        raise RecordingError(
-            f"cannot read {path!r} as MCAP: {err}; if it is a crashed recording, "
-            f"salvage it with `dronet-collect recover {path} -o OUT.mcap`"
-        ) from err
+        reason, salvageable = read_problem(stream, err)
+        hint = (
+            f"; if it is a crashed recording, salvage it with `dronet-collect recover {path} -o "
+            "OUT.mcap`"
+            if salvageable
+            else ""
+        )
+        raise RecordingError(f"cannot read {path!r} as MCAP: {reason}{hint}") from err
     if summary is not None:  # channels with no messages still show
         for channel in summary.channels.values():
             if channel.id not in channels:

@@ -27,6 +27,27 @@ OWN_CHUNK_TOPICS = (topic_names.CAMERA_IMAGE,)  # written in chunks of their own
 LIBRARY = f"dronet-collect/{__version__}"
 # What the mcap readers raise on a damaged file (CRCValidationError is a ValueError).
 READ_ERRORS = (McapError, struct.error, ValueError, zstandard.ZstdError, EOFError, IndexError)
+_MAGIC = b"\x89MCAP0\r\n"
+
+
+def read_problem(stream: IO[bytes], err: BaseException) -> tuple[str, bool]:
+    """(what a reader error means, never empty; whether ``recover`` can help: the file starts
+    as an MCAP file)."""
+    try:
+        size = stream.seek(0, os.SEEK_END)
+        stream.seek(0)
+        head = stream.read(len(_MAGIC))
+    except OSError:
+        return str(err) or type(err).__name__, False
+    if size == 0:
+        return "the file is empty", False
+    if head != _MAGIC:
+        return "it does not start with the MCAP magic: not an MCAP file", False
+    if isinstance(err, OSError | EOFError) or not str(err):
+        return f"the file ends early, after {size} bytes", True
+    return str(err), True
+
+
 # One message as McapSink holds it back: (channel_id, log_time_ns, data, publish_time_ns, sequence)
 _Message = tuple[int, int, bytes, int, int]
 

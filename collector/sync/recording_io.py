@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 from collections.abc import Callable, Iterable, Mapping
@@ -20,7 +21,7 @@ from mcap.writer import CompressionType, IndexType, Writer
 from numpy.typing import NDArray
 
 from collector.errors import RecordingError, SyncError
-from collector.mcap_sink import READ_ERRORS
+from collector.mcap_sink import READ_ERRORS, read_problem
 from collector.sync import FrameTable, StateTable, SyncConfig
 from collector.sync.image_motion import ImageMotion
 from collector.sync.match import SyncMatch
@@ -84,23 +85,34 @@ def read_recording(
     """
     try:
         with path.open("rb") as stream:
-            summary = make_reader(stream).get_summary()
-            damaged = damaged_chunks(stream, list(summary.chunk_indexes)) if summary else []
-            if damaged:
-                total = len(summary.chunk_indexes) if summary else 0
-                raise RecordingError(
-                    f"{str(path)!r}: {len(damaged)} of {total} chunks are damaged ({damaged[0]}); "
-                    f"`dronet-collect recover {path} -o OUT.mcap` keeps the intact ones, then "
-                    "resync OUT.mcap"
-                )
-            stream.seek(0)
-            return _read(stream, progress, image_motion, path)
+            return _read_checked(stream, progress, image_motion, path)
     except OSError as err:
         raise RecordingError(f"cannot read {str(path)!r}: {err}") from err
-    except READ_ERRORS as err:
+
+
+def _read_checked(
+    stream: IO[bytes], progress: Callable[[int], None] | None, image_motion: bool, path: Path
+) -> Recording:
+    """:func:`_read` of a file whose chunks all pass their CRC; one line on any damage."""
+    try:
+        summary = make_reader(stream).get_summary()
+        damaged = damaged_chunks(stream, list(summary.chunk_indexes)) if summary else []
+        if damaged:
+            total = len(summary.chunk_indexes) if summary else 0
+            raise RecordingError(
+                f"{str(path)!r}: {len(damaged)} of {total} chunks are damaged ({damaged[0]}); "
+                f"`dronet-collect recover {path} -o OUT.mcap` keeps the intact ones, then "
+                "resync OUT.mcap"
+            )
+        stream.seek(0)
+        return _read(stream, progress, image_motion, path)
+    except (*READ_ERRORS, OSError) as err:
+        if isinstance(err, OSError) and err.errno != errno.EINVAL:
+            raise  # a real I/O error (EINVAL: a seek before the start of a too short file)
+        reason, salvageable = read_problem(stream, err)
+        hint = f"; if the recording crashed, run `dronet-collect recover {path}` first"
         raise RecordingError(
-            f"cannot read {str(path)!r} as MCAP ({err}); if the recording crashed, run "
-            f"`dronet-collect recover {path}` first"
+            f"cannot read {str(path)!r} as MCAP ({reason}){hint if salvageable else ''}"
         ) from err
 
 
