@@ -3,16 +3,20 @@ paper's 10 frame/s and at 4x (target p95 <= 100 ms); and the recorder's headroom
 console open against closed, same run (target: open >= 90 % of closed).
 
 Real processes on loopback: ``emulate --time-scale K`` and ``collect``; Debian's headless
-Chromium through Playwright. Latency: the page's camera ``<img>`` is watched (MutationObserver,
-then ``img.decode()``); the caption names the frame (``frame N``), updated with the image in
-one batch; "received" is that frame's ``/camera/frame`` log time in the acquisition's MCAP
-(``host_receive_ns``, the wall clock Chromium's ``performance.timeOrigin + now()`` reads too).
+Chromium through Playwright. Latency: every new camera picture of the page (a MutationObserver
+on the whole page, then ``img.decode()`` and a paint) is named by the CRC-32 of its bytes;
+"received" is the ``/camera/image`` log time with that CRC in the acquisition's MCAP (the
+wall clock Chromium's ``performance.timeOrigin + now()`` reads too; the unmodified emulator's
+pictures are all distinct, a CRC seen twice is dropped). Baseline, same run: the same JPEGs at
+the same rate set on a bare viser page with one image (``show_jpeg``, as the station), same
+watcher: the display path's own floor. Frame rate: pictures shown per s against sent per s.
 Headroom: the replay emulator at each scale, one acquisition of ``--wall-s`` with no tab or one
 tab open; "lossless" = every frame and log packet the emulator sent between the acquisition's
 first and last one is in it (JPEG CRC-32, tick); and the station's CPU seconds per simulated s.
 
     .venv/bin/python benchmarks/bench_station.py                # latency 1x, 4x; headroom
     .venv/bin/python benchmarks/bench_station.py --quick        # 1x latency, one scale
+    .venv/bin/python benchmarks/bench_station.py --latency-only # latency 1x, 4x
 """
 
 from __future__ import annotations
@@ -46,21 +50,35 @@ CHROMIUM_ARGS = [
 READY = "collect ready url="
 TARGET_P95_MS = 100.0
 WATCH_JS = """() => {
+  // Every new camera picture: [CRC-32 of its bytes, wall ms once decoded and painted].
   window.__shown = [];
-  const caption = () => {
-    const m = document.body.innerText.match(/frame (\\d+) /);
-    return m ? Number(m[1]) : -1;
+  const table = new Uint32Array(256).map((_, n) => {
+    let c = n; for (let k = 0; k < 8; k++) c = c & 1 ? 0xEDB88320 ^ (c >>> 1) : c >>> 1;
+    return c >>> 0;
+  });
+  const crc32 = (b) => {
+    let c = 0xFFFFFFFF;
+    for (let i = 0; i < b.length; i++) c = table[(c ^ b[i]) & 0xFF] ^ (c >>> 8);
+    return (c ^ 0xFFFFFFFF) >>> 0;
   };
-  const watch = (img) => new MutationObserver(() => {
-    const seq = caption();
-    img.decode().then(() => requestAnimationFrame(() => window.__shown.push(
-      [seq, performance.timeOrigin + performance.now()]))).catch(() => {});
-  }).observe(img, {attributes: true, attributeFilter: ["src"]});
-  const find = () => {
-    const img = document.querySelector('img[src^="blob:"]');
-    if (img) watch(img); else setTimeout(find, 50);
+  const seen = (img) => {
+    const src = img.src, bytes = fetch(src).then(r => r.arrayBuffer());
+    img.decode().then(() => requestAnimationFrame(() => {
+      const t = performance.timeOrigin + performance.now();
+      bytes.then(b => window.__shown.push([crc32(new Uint8Array(b)), t])).catch(() => {});
+    })).catch(() => {});
   };
-  find();
+  new MutationObserver((records) => {
+    for (const r of records) {
+      const nodes = r.type === "attributes" ? [r.target] : Array.from(r.addedNodes);
+      for (const n of nodes) {
+        const imgs = n.tagName === "IMG" ? [n] : (n.querySelectorAll ? n.querySelectorAll("img")
+                                                      : []);
+        for (const img of imgs) if (img.src.startsWith("blob:")) seen(img);
+      }
+    }
+  }).observe(document.body, {subtree: true, childList: true, attributes: true,
+                             attributeFilter: ["src"]});
 }"""
 
 
@@ -85,12 +103,38 @@ class Station:
         self.proc.wait(60)
 
 
-def _frame_times(path: Path) -> dict[int, int]:
+def _images(path: Path) -> list[tuple[int, int, bytes]]:
+    """(CRC-32, host receive ns, JPEG) of every ``/camera/image`` of an MCAP."""
+    out = []
     with path.open("rb") as stream:
-        reader = make_reader(stream)
-        return {
-            m.sequence: m.log_time for _, _, m in reader.iter_messages(topics=[topics.CAMERA_FRAME])
-        }
+        for _, _, message in make_reader(stream).iter_messages(topics=[topics.CAMERA_IMAGE]):
+            image = CompressedImage()
+            image.ParseFromString(message.data)
+            out.append((zlib.crc32(image.data), message.log_time, bytes(image.data)))
+    return out
+
+
+def _figures(sent: dict[int, int], shown: list[list[float]], seconds: float) -> dict[str, Any]:
+    """Latency of each picture shown whose CRC was sent once (wall ms), rates over ``seconds``."""
+    first: dict[int, float] = {}
+    for crc, t_ms in shown:
+        first.setdefault(int(crc), t_ms)
+    lat = np.array([t - sent[c] / 1e6 for c, t in first.items() if c in sent], np.float64)
+    return {
+        "frames_sent": len(sent),
+        "frames_shown": int(lat.shape[0]),
+        "sent_per_s": len(sent) / seconds,
+        "shown_per_s": lat.shape[0] / seconds,
+        "shown_share": lat.shape[0] / len(sent) if sent else float("nan"),
+        "p50_ms": float(np.percentile(lat, 50)) if lat.size else None,
+        "p95_ms": float(np.percentile(lat, 95)) if lat.size else None,
+        "max_ms": float(lat.max()) if lat.size else None,
+    }
+
+
+def _unique(images: list[tuple[int, int, bytes]]) -> dict[int, int]:
+    counts = Counter(crc for crc, _, _ in images)
+    return {crc: t for crc, t, _ in images if counts[crc] == 1}
 
 
 def _record(page: Any, seconds: float) -> None:
@@ -107,6 +151,7 @@ def _record(page: Any, seconds: float) -> None:
 
 
 def latency(tmp: Path, browser: Any, scale: float, seconds: float) -> dict[str, Any]:
+    """Station: the emulator's frame received (the MCAP's log time) -> painted in Chromium."""
     emulator = emulated.start_emulator(
         ["--time-scale", f"{scale:g}"], tmp / f"lat{scale:g}.truth", tmp / f"lat{scale:g}.log"
     )
@@ -123,19 +168,45 @@ def latency(tmp: Path, browser: Any, scale: float, seconds: float) -> dict[str, 
     finally:
         station.stop()
         emulator.stop()
-    received = _frame_times(next(session.glob("acq-*.mcap")))
-    lat = np.array(
-        [t_ms - received[seq] / 1e6 for seq, t_ms in shown if seq in received], dtype=np.float64
-    )
-    return {
-        "time_scale": scale,
-        "frames_per_s": 10.0 * scale,
-        "frames_received": len(received),
-        "frames_rendered": int(lat.shape[0]),
-        "p50_ms": float(np.percentile(lat, 50)) if lat.size else None,
-        "p95_ms": float(np.percentile(lat, 95)) if lat.size else None,
-        "max_ms": float(lat.max()) if lat.size else None,
-    }
+    images = _images(next(session.glob("acq-*.mcap")))
+    span_s = (images[-1][1] - images[0][1]) / 1e9 if len(images) > 1 else seconds
+    return {"time_scale": scale, "path": "station", **_figures(_unique(images), shown, span_s),
+            "jpegs": images}  # fmt: skip
+
+
+def baseline(browser: Any, images: list[tuple[int, int, bytes]], fps: float) -> dict[str, Any]:
+    """The floor of the display path: a bare viser page with one image, the same JPEG bytes set
+    at the same rate from this process (``show_jpeg``, as the station), same watcher."""
+    import viser
+
+    from labeling.browse.view import show_jpeg
+
+    server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    handle = server.gui.add_image(np.zeros((244, 324, 3), np.uint8), label="camera", format="jpeg")
+    sent: dict[int, int] = {}
+    try:
+        page = browser.new_page(viewport={"width": 1400, "height": 900})
+        page.goto(f"http://127.0.0.1:{server.get_port()}/")
+        page.wait_for_selector('img[src^="blob:"]', timeout=60_000)
+        page.evaluate(WATCH_JS)
+        period = 1.0 / fps
+        start = time.perf_counter()
+        for i, (crc, _t, jpeg) in enumerate(images):
+            delay = start + i * period - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+            sent[crc] = time.time_ns()
+            with server.atomic():
+                show_jpeg(handle, jpeg)
+        seconds = time.perf_counter() - start
+        time.sleep(1.0)
+        shown = page.evaluate("() => window.__shown")
+        page.close()
+    finally:
+        server.stop()
+    counts = Counter(crc for crc, _, _ in images)
+    unique = {crc: t for crc, t in sent.items() if counts[crc] == 1}
+    return {"path": "bare viser page", **_figures(unique, shown, seconds)}
 
 
 def _kept(mcap: Path, truth: Path) -> dict[str, Any]:
@@ -217,6 +288,7 @@ def headroom(tmp: Path, browser: Any, scale: float, wall_s: float, console: bool
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true")
+    parser.add_argument("--latency-only", action="store_true", help="skip the headroom runs")
     parser.add_argument("--seconds", type=float, default=30.0, help="wall s per latency run")
     parser.add_argument("--wall-s", type=float, default=20.0, help="wall s per headroom run")
     parser.add_argument("--scales", type=float, nargs="*", default=[10.0, 20.0, 30.0])
@@ -229,9 +301,14 @@ def main() -> None:
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
         for scale in (1.0,) if args.quick else (1.0, 4.0):
             row = latency(tmp, browser, scale, args.seconds)
+            jpegs = row.pop("jpegs")
+            base = baseline(browser, jpegs, 10.0 * scale)
+            row["baseline"] = base
+            if row["p50_ms"] is not None and base["p50_ms"] is not None:
+                row["station_over_baseline_p50_ms"] = row["p50_ms"] - base["p50_ms"]
             results["latency"].append(row)
             print(json.dumps(row), flush=True)
-        for scale in args.scales[:1] if args.quick else args.scales:
+        for scale in [] if args.latency_only else args.scales[:1] if args.quick else args.scales:
             for console in (False, True):
                 row = headroom(tmp, browser, scale, args.wall_s, console)
                 results["headroom"].append(row)
