@@ -26,6 +26,8 @@ from collector.pilot.sources import PilotSource
 from schemas.json_time import time_json
 
 RATE_HZ = 100.0  # cfclient's input read period, 10 ms
+PORT_SUPERVISOR = 9  # CRTP ports of the arm replies
+PORT_PLATFORM = 13
 STOP_JOIN_S = 3.0
 
 
@@ -38,12 +40,23 @@ class CommanderLink(Protocol):
 
     def send(self, command: Command) -> None: ...
 
+    def drone_armed(self) -> bool | None:
+        """The drone's answer to the latest arm request sent (its ``is_armed``), None while
+        there is none."""
+        ...
+
 
 class CflibLink:
-    """A :class:`CommanderLink` over the ``Crazyflie`` a provider returns (None: no link)."""
+    """A :class:`CommanderLink` over the ``Crazyflie`` a provider returns (None: no link).
+
+    Arm replies are read on both ports the firmware answers on: supervisor 9/1 ``[0x81,
+    success, is_armed]`` and the legacy platform 13/0 ``[0x01, success, is_armed]``.
+    """
 
     def __init__(self, provider: Callable[[], tuple[int, Any] | None]) -> None:
         self._provider = provider
+        self._listened: Any = None  # the Crazyflie whose replies are read
+        self._armed: bool | None = None
 
     def generation(self) -> int | None:
         current = self._provider()
@@ -53,7 +66,31 @@ class CflibLink:
         current = self._provider()
         if current is None:
             return
-        send_command(current[1], command)
+        cf = current[1]
+        if isinstance(command, ArmRequest):
+            self._listen(cf)
+            self._armed = None
+        send_command(cf, command)
+
+    def drone_armed(self) -> bool | None:
+        return self._armed
+
+    def _listen(self, cf: Any) -> None:
+        if cf is self._listened:
+            return
+        self._listened = cf
+        cf.add_port_callback(PORT_SUPERVISOR, self._reply)
+        cf.add_port_callback(PORT_PLATFORM, self._reply)
+
+    def _reply(self, packet: Any) -> None:
+        """cflib's receive thread: an arm reply sets the answer."""
+        data = bytes(packet.data)
+        port, channel = packet.port, packet.channel
+        arm_reply = (port == PORT_SUPERVISOR and channel == 1 and data[:1] == b"\x81") or (
+            port == PORT_PLATFORM and channel == 0 and data[:1] == b"\x01"
+        )
+        if arm_reply and len(data) >= 3:
+            self._armed = data[1] != 0 and data[2] != 0
 
 
 def send_command(cf: Any, command: Command) -> None:
@@ -161,7 +198,12 @@ class SetpointLoop:
                     controls = Controls()
                 else:
                     controls = self.source.controls(now)
-                    step = self.safety.step(self._device_ns(now), controls, self.link.generation())
+                    step = self.safety.step(
+                        self._device_ns(now),
+                        controls,
+                        self.link.generation(),
+                        self.link.drone_armed(),
+                    )
                 for event in step.events:
                     self._on_event(event.level, event.text)
                 for command in step.commands:

@@ -62,6 +62,7 @@ class FlightLimits:
     land_speed_mps: float = 0.3
     hover_before_land_s: float = 1.0  # device lost mid-flight: hover this long, then land
     kill_stop_s: float = 0.3  # stop setpoints are repeated this long, then notify-stop
+    arm_timeout_s: float = 2.0  # the drone must confirm an arm within this (asked every 0.1 s)
     max_tilt_deg: float = 30.0  # manual mode: full roll / pitch stick
     min_thrust: int = 16250  # manual mode: thrust just above 0 stick (25 % of 65000)
     max_thrust: int = 52000  # manual mode: full thrust stick (80 %)

@@ -1,5 +1,6 @@
-"""Pure. The flight phase (disarmed → armed → taking off → flying → landing → landed; killed) and
-the setpoints it sends, one call per control period; every setpoint-less transition is an event."""
+"""Pure. The flight phase (disarmed → arming → armed → taking off → flying → landing → landed;
+killed) and the commands it sends, one call per control period; arming waits for the drone's yes;
+every setpoint-less transition is an event."""
 
 from __future__ import annotations
 
@@ -22,10 +23,12 @@ from collector.pilot.mapping import FlightLimits, FlightMode
 LANDED_HEIGHT_M = 0.05  # the height target at which a landing cuts the motors
 MAX_STEP_NS = 100_000_000  # a late period integrates at most this much
 MANUAL_LAND_S = 3.0  # manual mode lands by ramping full thrust to 0 over this long
+ARM_RETRY_S = 0.1  # an unconfirmed arm is asked again this often (drone time)
 
 
 class FlightPhase(StrEnum):
     DISARMED = "disarmed"
+    ARMING = "arming"  # asked, not yet confirmed by the drone
     ARMED = "armed"
     TAKING_OFF = "taking_off"
     FLYING = "flying"
@@ -53,6 +56,10 @@ class FlightSafety:
         self._link_generation: int | None = None  # the link the drone was armed on
         self._link_was_down = False
         self._connected = True
+        self._arm_asked_ns = 0  # arming: the latest request, and the first one
+        self._arm_since_ns = 0
+        self._arm_refused = False
+        self._takeoff_waiting = False  # take-off pressed while arming
 
     # ------------------------------------------------------------------------------ outside
     @property
@@ -75,9 +82,16 @@ class FlightSafety:
             self._stop_until_ns = now_ns + int(self.limits.kill_stop_s * 1e9)
         return Step((STOP,), events)
 
-    def step(self, now_ns: int, controls: Controls, link_generation: int | None) -> Step:
+    def step(
+        self,
+        now_ns: int,
+        controls: Controls,
+        link_generation: int | None,
+        drone_armed: bool | None = None,
+    ) -> Step:
         """One control period: ``link_generation`` is None while the radio link is down and
-        changes on every reconnect."""
+        changes on every reconnect; ``drone_armed`` is the drone's answer to the latest arm
+        request (None: no answer yet)."""
         dt_s = 0.0 if self._last_ns is None else min(now_ns - self._last_ns, MAX_STEP_NS) * 1e-9
         self._last_ns = now_ns
         events: list[PilotEvent] = []
@@ -94,7 +108,10 @@ class FlightSafety:
                 return Step((), tuple(events))
             step = self.kill(now_ns, f"{self.source} kill button")
             return Step(step.commands, (*events, *step.events))
-        commands = self._advance(now_ns, dt_s, controls, pressed, link_generation, events)
+        if self.phase is FlightPhase.ARMING and Button.ARM not in pressed:
+            commands = self._arming(now_ns, drone_armed, pressed, events)
+        else:
+            commands = self._advance(now_ns, dt_s, controls, pressed, link_generation, events)
         return Step(tuple(commands), tuple(events))
 
     # ------------------------------------------------------------------------------ checks
@@ -129,6 +146,7 @@ class FlightSafety:
         self.phase = FlightPhase.DISARMED
         self._stop_until_ns = None
         self._link_generation = None
+        self._takeoff_waiting = False
 
     def _check_device(self, connected: bool, events: list[PilotEvent]) -> None:
         if connected == self._connected:
@@ -163,9 +181,10 @@ class FlightSafety:
         if Button.ARM in pressed:
             # landed: the firmware disarms by itself a few seconds later, so arm again to fly
             if phase in (FlightPhase.DISARMED, FlightPhase.KILLED, FlightPhase.LANDED):
-                return self._arm(generation, events)
-            if phase is FlightPhase.ARMED:
+                return self._arm(now_ns, generation)
+            if phase in (FlightPhase.ARMING, FlightPhase.ARMED):
                 self.phase = FlightPhase.DISARMED
+                self._takeoff_waiting = False
                 events.append(PilotEvent("info", "pilot: disarmed"))
                 return [ArmRequest(False)]
         if phase is FlightPhase.ARMED:
@@ -185,12 +204,59 @@ class FlightSafety:
             return self._taking_off(dt_s, events)
         return [self._flying(dt_s, controls)]
 
-    def _arm(self, generation: int | None, events: list[PilotEvent]) -> list[Command]:
-        self.phase = FlightPhase.ARMED
+    def _arm(self, now_ns: int, generation: int | None) -> list[Command]:
+        self.phase = FlightPhase.ARMING
         self._link_generation = generation
-        events.append(PilotEvent("info", "pilot: armed"))
-        # a zero legacy setpoint first: the firmware's thrust lock wants one before flight
+        self._arm_asked_ns = self._arm_since_ns = now_ns
+        self._arm_refused = False
+        self._takeoff_waiting = False
+        # a zero legacy setpoint too: the firmware's thrust lock wants one before flight
         return [ArmRequest(True), Setpoint(SetpointKind.RPYT)]
+
+    def _arming(
+        self,
+        now_ns: int,
+        drone_armed: bool | None,
+        pressed: frozenset[Button],
+        events: list[PilotEvent],
+    ) -> list[Command]:
+        """Wait for the drone's yes; ask again after a no (or no answer); give up in time."""
+        if Button.TAKEOFF in pressed and not self._takeoff_waiting:
+            self._takeoff_waiting = True
+            events.append(PilotEvent("info", "pilot: take-off waits for the drone to arm"))
+        if drone_armed:
+            self.phase = FlightPhase.ARMED
+            events.append(PilotEvent("info", "pilot: armed"))
+            if self._takeoff_waiting:
+                self._takeoff_waiting = False
+                return self._take_off(events)
+            return []
+        if drone_armed is False and not self._arm_refused:
+            self._arm_refused = True
+            events.append(
+                PilotEvent(
+                    "warning",
+                    "pilot: the drone refused to arm (not ready yet?); asking again for "
+                    f"{self.limits.arm_timeout_s:g} s",
+                )
+            )
+        waited_s = (now_ns - self._arm_since_ns) * 1e-9
+        if waited_s >= self.limits.arm_timeout_s:
+            self.phase = FlightPhase.DISARMED
+            self._takeoff_waiting = False
+            answer = "refused every request" if self._arm_refused else "never answered"
+            events.append(
+                PilotEvent(
+                    "error",
+                    f"pilot: not armed: the drone {answer} for {waited_s:.1f} s (locked, "
+                    "tilted or still calibrating?); check it, then arm again",
+                )
+            )
+            return []
+        if (now_ns - self._arm_asked_ns) * 1e-9 >= ARM_RETRY_S - 1e-9:
+            self._arm_asked_ns = now_ns
+            return [ArmRequest(True)]
+        return []
 
     def _take_off(self, events: list[PilotEvent]) -> list[Command]:
         self.phase = FlightPhase.TAKING_OFF

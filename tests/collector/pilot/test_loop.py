@@ -36,6 +36,9 @@ class RecordingLink:
         with self.lock:
             self.sent.append((time.monotonic_ns(), command))
 
+    def drone_armed(self) -> bool | None:
+        return True  # a drone that arms when asked
+
 
 def run_loop(
     source: KeySource, *, time_scale: float = 1.0

@@ -33,7 +33,9 @@ YAW_STICK = (0.6, -0.35, 0.9)  # SDL leftx: + = right
 
 @pytest.fixture
 def emulator(tmp_path: Path) -> Iterator[Emulator]:
-    emu = start_emulator(tmp_path, "--scenario", "corridor-straight", "--duration", "300")
+    emu = start_emulator(
+        tmp_path, "--pilot", "remote", "--scenario", "corridor-straight", "--duration", "300"
+    )
     yield emu
     emu.stop()
 

@@ -15,6 +15,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 import pytest
+from foxglove_schemas_protobuf.Log_pb2 import Log
 from mcap.reader import make_reader
 
 from collector.pilot.mapping import DEFAULT_MAPPING, shape_axis
@@ -111,6 +112,17 @@ def read(path: Path, topic: str) -> list[dict[str, Any]]:
         return [json.loads(m.data) for _s, _c, m in reader.iter_messages(topics=[topic])]
 
 
+def logs(path: Path) -> list[str]:
+    """The ``/collector/log`` texts of a recording."""
+    out = []
+    with path.open("rb") as stream:
+        for _s, _c, message in make_reader(stream).iter_messages(topics=[topics.COLLECTOR_LOG]):
+            log = Log()
+            log.ParseFromString(message.data)
+            out.append(log.message)
+    return out
+
+
 def truth(emulator: Emulator, name: str) -> pd.DataFrame:
     assert emulator.stop() == 0, emulator.log_tail()
     return pd.read_parquet(emulator.truth / f"{name}.parquet")
@@ -156,6 +168,34 @@ def test_sticks_fly_the_drone_and_unplugged_it_lands(emulator: Emulator, tmp_pat
     labels = set(np.round(frames["yaw_rate"].to_numpy(), 5).tolist())
     for value in YAW_STICK:
         assert round(float(np.float32(commanded_dps(value))) / MAX_YAW, 5) in labels
+
+
+def test_an_arm_refused_while_the_drone_boots_is_asked_again(tmp_path: Path) -> None:
+    # the STM32's pre-flight checks pass 1.04 s after the recorder's first datagram, so the
+    # pilot's first arm requests are refused, as a drone just switched on refuses them
+    emulator = start_emulator(
+        tmp_path,
+        *("--pilot", "remote", "--scenario", "corridor-straight", "--duration", "600"),
+        *("--start-on-connect", "--fault", "boot_ms=1000"),
+    )
+    try:
+        flight = Flight(emulator, tmp_path / "sessions")
+        flight.press("a")
+        flight.press("y")  # at once: the take-off waits for the drone's yes
+        time.sleep(4.5)  # refused for <= 1.04 s, then 1 m at 0.5 m/s
+        path = flight.end()
+        setpoints = truth(emulator, "setpoints")
+        trajectory = truth(emulator, "trajectory")
+    finally:
+        emulator.stop()
+    arming = setpoints[setpoints["kind"].isin(["arm", "arm_refused"])]["kind"].tolist()
+    assert arming[0] == "arm_refused" and "arm" in arming, arming
+    assert arming.index("arm") == len(arming) - 1  # asked until the yes, never after
+    flying = trajectory[trajectory["state"] == "flying"]
+    assert flying["z_m"].max() == pytest.approx(1.0, abs=0.05)
+    texts = logs(path)
+    assert any("the drone refused to arm" in t for t in texts), texts
+    assert "pilot: armed" in texts and "pilot: take-off waits for the drone to arm" in texts
 
 
 def test_kill_button_stops_the_motors_within_100_ms(emulator: Emulator, tmp_path: Path) -> None:

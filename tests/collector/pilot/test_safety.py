@@ -34,11 +34,12 @@ class Flight:
         self.commands: list[tuple[int, Command]] = []
         self.events: list[PilotEvent] = []
         self.link: int | None = 1
+        self.drone_armed: bool | None = True  # the drone's answer to the latest arm request
 
     def run(self, seconds: float, controls: Controls = NEUTRAL) -> list[Command]:
         out: list[Command] = []
         for _ in range(round(seconds * 100)):
-            step = self.safety.step(self.t_ns, controls, self.link)
+            step = self.safety.step(self.t_ns, controls, self.link, self.drone_armed)
             out += step.commands
             self.commands += [(self.t_ns, c) for c in step.commands]
             self.events += step.events
@@ -94,6 +95,48 @@ def test_arm_take_off_fly_land() -> None:
     assert f.press(Button.ARM)[0] == ArmRequest(True)
     f.press(Button.TAKEOFF)
     assert f.phase() is FlightPhase.TAKING_OFF
+
+
+def test_a_refused_arm_is_asked_again_and_take_off_waits_for_the_drone() -> None:
+    f = Flight()
+    f.drone_armed = False  # still calibrating: every request refused
+    assert f.press(Button.ARM) == [ArmRequest(True), Setpoint(SetpointKind.RPYT)]
+    assert f.press(Button.TAKEOFF) == []
+    assert f.phase() is FlightPhase.ARMING
+    asked = f.run(0.5)
+    assert asked == [ArmRequest(True)] * 5  # every 0.1 s, nothing else
+    assert "pilot: take-off waits for the drone to arm" in f.texts()
+    assert sum("refused to arm" in t for t in f.texts()) == 1  # said once, not every retry
+    f.drone_armed = True  # ready now
+    climb = hovers(f.run(3.0))
+    assert "pilot: armed" in f.texts() and f.phase() is FlightPhase.FLYING
+    assert climb[-1].z_m == LIMITS.takeoff_height_m
+
+
+def test_an_arm_the_drone_never_confirms_gives_up_and_never_takes_off() -> None:
+    for answer in (False, None):  # refused, or no answer at all
+        f = Flight()
+        f.drone_armed = answer
+        f.press(Button.ARM)
+        f.press(Button.TAKEOFF)
+        sent = f.run(LIMITS.arm_timeout_s + 1.0, Controls(yaw=1.0))
+        assert set(sent) == {ArmRequest(True)} and not hovers(sent)
+        assert f.phase() is FlightPhase.DISARMED
+        (given_up,) = [e for e in f.events if e.text.startswith("pilot: not armed")]
+        assert given_up.level == "error"
+        assert ("refused" if answer is False else "never answered") in given_up.text
+        f.drone_armed = True  # a new press arms a drone that is ready by now
+        f.press(Button.ARM)
+        assert f.phase() is FlightPhase.ARMED
+
+
+def test_arm_pressed_again_while_arming_cancels() -> None:
+    f = Flight()
+    f.drone_armed = None
+    f.press(Button.ARM)
+    assert f.press(Button.ARM) == [ArmRequest(False)]
+    f.drone_armed = True
+    assert f.run(1.0) == [] and f.phase() is FlightPhase.DISARMED
 
 
 def test_kill_button_at_any_phase_stops_then_notifies_then_disarms() -> None:

@@ -1,6 +1,6 @@
 """The sending side on the wire: real cflib through the recorder's radio client to the emulator,
-a relay capturing every datagram. The emulator here ignores setpoints; what is checked is what
-crossed the link."""
+a relay capturing every datagram (both ways: the pilot arms only on the drone's reply); what is
+checked is what crossed the link."""
 
 from __future__ import annotations
 
@@ -26,7 +26,9 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture
 def emulator(tmp_path: Path) -> Iterator[Emulator]:
-    emu = start_emulator(tmp_path, "--scenario", "corridor-straight", "--duration", "120")
+    emu = start_emulator(
+        tmp_path, "--pilot", "remote", "--scenario", "corridor-straight", "--duration", "120"
+    )
     yield emu
     emu.stop()
 
