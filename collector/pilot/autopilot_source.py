@@ -1,5 +1,6 @@
 """Adapter. The autopilot as a pilot source: log samples and frames in, stick axes out (through a
-gamepad's dead zone and 8-bit steps); arms and takes off itself; clock = host monotonic × scale."""
+gamepad's dead zone and 8-bit steps); arms and takes off itself, again after a lost link (never
+after a kill or a landing); clock = host monotonic × scale."""
 
 from __future__ import annotations
 
@@ -21,7 +22,10 @@ VALID_STATUSES = frozenset({0})  # VL53L1x range status: valid
 OUT_OF_RANGE_STATUS = 4  # reported as the sensor's maximum: free as far as it sees
 CAMERA_HFOV_DEG = 80.0  # the emulated AI-deck camera
 START_DELAY_S = 1.0  # after the first pose: arm, then take off (drone time)
-PRESS_EVERY_S = 1.0
+PRESS_EVERY_S = 0.2  # a press lost while the link was down is soon made again
+_UP = frozenset(
+    {FlightPhase.ARMED, FlightPhase.TAKING_OFF, FlightPhase.FLYING, FlightPhase.LANDING}
+)
 
 
 class AutopilotSource:
@@ -104,8 +108,9 @@ class AutopilotSource:
         return Controls(yaw=stick(yaw), pitch=stick(pitch))
 
     def _button_for(self, phase: FlightPhase, t_s: float) -> Button | None:
-        """Arm once (never again after a link loss or a kill), then take off; a press is one
-        period long and repeated every PRESS_EVERY_S until the phase moves on."""
+        """Arm (once per link: a refused arm is not pressed again until a link loss), then take
+        off; a press is one period long and repeated every PRESS_EVERY_S until the phase moves
+        on."""
         if phase is FlightPhase.DISARMED and not self._armed_once:
             wanted = Button.ARM
         elif phase is FlightPhase.ARMED and not self._took_off:
@@ -119,10 +124,14 @@ class AutopilotSource:
 
     def on_phase(self, phase: FlightPhase) -> None:
         with self._lock:
-            if phase is FlightPhase.ARMED:
+            if phase in (FlightPhase.ARMING, FlightPhase.ARMED):
                 self._armed_once = True
             elif phase is FlightPhase.TAKING_OFF:
                 self._took_off = True
+            elif phase is FlightPhase.DISARMED and self.phase in _UP:
+                # only a lost link disarms a drone that was up: arm and take off again once
+                # it is back (the safety layer ignores presses while it is down)
+                self._armed_once = self._took_off = False
             self.phase = phase
 
     def close(self) -> None:

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from collector.pilot.autopilot import AutopilotMode, AutopilotPolicy, dark_bearings, stick
-from collector.pilot.autopilot_source import AutopilotSource
+from collector.pilot.autopilot_source import POSE_VARS, AutopilotSource
 from collector.pilot.controls import Button
 from collector.pilot.safety import FlightPhase
 from firmware_stubs.world.camera import Camera, Pose
@@ -83,8 +83,27 @@ def test_the_source_arms_once_then_takes_off() -> None:
     source.on_phase(FlightPhase.ARMED)
     assert source.controls(2_200_000_000).buttons == {Button.TAKEOFF}
     source.on_phase(FlightPhase.TAKING_OFF)
-    source.on_phase(FlightPhase.DISARMED)  # e.g. the link was lost: never arms again
-    assert source.controls(9_000_000_000).buttons == frozenset()
+    source.on_phase(FlightPhase.FLYING)
+    source.on_phase(FlightPhase.DISARMED)  # the link was lost: arm and take off again
+    assert source.controls(9_000_000_000).buttons == {Button.ARM}
+    source.on_phase(FlightPhase.ARMING)
+    source.on_phase(FlightPhase.ARMED)
+    assert source.controls(10_100_000_000).buttons == {Button.TAKEOFF}
+
+
+def test_the_source_never_rearms_after_a_refusal_a_kill_or_a_landing() -> None:
+    for end in (FlightPhase.DISARMED, FlightPhase.KILLED, FlightPhase.LANDED):
+        source = AutopilotSource()
+        source.observe_sample(dict.fromkeys(POSE_VARS, 0.0), 0)
+        assert source.controls(1_100_000_000).buttons == {Button.ARM}
+        source.on_phase(FlightPhase.ARMING)
+        if end is not FlightPhase.DISARMED:  # DISARMED: the drone refused every arm request
+            source.on_phase(FlightPhase.ARMED)
+            source.on_phase(FlightPhase.TAKING_OFF)
+            source.on_phase(FlightPhase.FLYING)
+        source.on_phase(end)
+        pressed = {b for t in range(2, 30) for b in source.controls(t * 500_000_000).buttons}
+        assert pressed == set(), end
 
 
 def fly(scenario: str, seed: int, seconds: float) -> tuple[float, float, float]:
