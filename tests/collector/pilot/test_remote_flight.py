@@ -23,12 +23,13 @@ from collector.pilot.run import PilotKind, PilotSettings
 from collector.recorder import record
 from collector.session import RecordConfig, RecordResult
 from collector.sync.online import recorder_matcher
-from labeling.build.config import BuildConfig
+from labeling.build.config import AugmentConfig, BalanceConfig, BuildConfig
 from labeling.build.pipeline import build_dataset
 from schemas import topics
 from schemas.json_time import time_ns
-from tests.collector.conftest import Emulator, start_emulator
+from tests.collector.conftest import Emulator, inspect_json, start_emulator
 from tests.collector.pilot.virtual_pad import VirtualPad
+from tests.faults.sensor_labels import judge_on_logged_tof
 
 pytestmark = pytest.mark.slow
 MAX_YAW = DEFAULT_MAPPING.flight.max_yaw_rate_dps
@@ -196,6 +197,45 @@ def test_an_arm_refused_while_the_drone_boots_is_asked_again(tmp_path: Path) -> 
     texts = logs(path)
     assert any("the drone refused to arm" in t for t in texts), texts
     assert "pilot: armed" in texts and "pilot: take-off waits for the drone to arm" in texts
+
+
+def test_a_crash_into_a_wall_shows_in_truth_mcap_inspect_and_labels(
+    emulator: Emulator, tmp_path: Path
+) -> None:
+    flight = Flight(emulator, tmp_path / "sessions")
+    flight.take_off()
+    time.sleep(1.0)  # along the corridor: nothing within 2 m ahead
+    flight.pad.set_axis("leftx", -1.0)  # full left: 90 deg/s, a quarter turn to the wall
+    time.sleep(1.15)
+    flight.pad.set_axis("leftx", 0.0)
+    flight.pad.set_axis("righty", -1.0)  # full forward (SDL +y is down): into the wall
+    time.sleep(4.0)
+    path = flight.end()
+    events = truth(emulator, "events")
+    frames = pd.read_parquet(emulator.truth / "frames.parquet")
+    samples = pd.read_parquet(emulator.truth / "samples.parquet")
+
+    crash = events[events["kind"] == "crash"]
+    assert len(crash) == 1 and crash["detail"].iloc[0] == "wall", events.to_string()
+    crash_ns = int(crash["t_ns"].iloc[0])
+    # the MCAP: the STM32 logged the crashed bit, and inspect counts it as an anomaly
+    infos = [int(r["supervisor"]["info"]) for r in read(path, "/stm32/flight")]
+    assert any(info & 0x80 for info in infos)
+    assert inspect_json(path)["anomalies"].get("drone: crashed", 0) == 1
+    # the labels: clear ahead along the corridor, collision facing the wall before the contact
+    # (every frame once: no zero-yaw balancing, no augmented copies)
+    dataset = tmp_path / "dataset"
+    every_frame = BuildConfig(
+        balance=BalanceConfig(remove_fraction=0.0), augment=AugmentConfig(enabled=False)
+    )
+    build_dataset(path.parent, dataset, every_frame, workers=1, show_progress=False)
+    data = pd.concat(pd.read_parquet(p) for p in dataset.glob("data/split=*/*.parquet"))
+    labelled = data[data["copy_index"] == 0].merge(frames.drop_duplicates("tick"), on="tick")
+    judged = judge_on_logged_tof(labelled, samples, BuildConfig().collision)
+    assert judged.wrong == 0 and judged.judged >= 30, judged
+    before = labelled[labelled["exposure_ns"] < crash_ns].sort_values("exposure_ns")
+    assert (before["collision"] == 0).sum() >= 10  # flying along the corridor
+    assert (before.tail(5)["collision"] == 1).all()  # the wall ahead, just before the contact
 
 
 def test_kill_button_stops_the_motors_within_100_ms(emulator: Emulator, tmp_path: Path) -> None:
