@@ -45,6 +45,7 @@ from mcap.reader import make_reader
 
 from labeling.build.config import BuildConfig
 from schemas import topics
+from schemas.json_time import time_ns
 from tests.collector.conftest import (
     DRONET,
     flying,
@@ -528,3 +529,108 @@ def test_fault_matrix(tmp_path: Path) -> None:
         assert int(str(row["recorded"])) >= 0.5 * int(str(row["sent"])), row
         for what, got, least in row["_checks"]:  # type: ignore[attr-defined]
             assert got >= least, (row["fault"], what, got, least)
+
+
+# ---------------------------------------------------------------------------- pilot rows
+# The pilot path against `emulate --pilot remote`, judged on the emulator's truth: the gamepad
+# unplugged mid-flight (hover, then land, logged), and the recorder killed mid-flight (kill -9:
+# no stop sequence goes out, so the drone's own commander watchdog must bring it down).
+PILOT_EMULATOR = ("--pilot", "remote", "--scenario", "corridor-straight", "--duration", "600")
+WATCHDOG_LEVEL_S = 0.5  # COMMANDER_WDT_TIMEOUT_STABILIZE
+WATCHDOG_OFF_S = 2.0  # COMMANDER_WDT_TIMEOUT_SHUTDOWN
+SUPERVISOR_PERIOD_S = 0.04  # the watchdog is judged at 25 Hz
+FLY_BEFORE_KILL_S = 7.0  # the autopilot arms 1 s after the first pose, then climbs 2 s
+
+
+def _gamepad_gone(root: Path) -> dict[str, object]:
+    """Arm, take off, yaw; unplug the pad mid-flight: the drone must hover, then land."""
+    from tests.collector.pilot.test_remote_flight import Flight as PadFlight
+    from tests.collector.pilot.test_remote_flight import logs as log_texts
+
+    emulator = start_emulator(root, *PILOT_EMULATOR)
+    try:
+        flight = PadFlight(emulator, root / "sessions")
+        flight.take_off()
+        flight.pad.set_axis("leftx", 0.5)
+        time.sleep(1.0)
+        flight.pad.detach()
+        time.sleep(6.0)  # 1 s of hover, then 1 m at 0.3 m/s, then the stop sequence
+        path = flight.end()
+        assert emulator.stop() == 0, emulator.log_tail()
+    finally:
+        emulator.stop()
+    trajectory = pd.read_parquet(emulator.truth / "trajectory.parquet")
+    events = pd.read_parquet(emulator.truth / "events.parquet")
+    sent = [json.loads(d) for _t, d in read_messages(path)[topics.PILOT_SETPOINT]]
+    lost = next(s for s in sent if not s["stick"]["connected"])  # the first period without it
+    landing = [s for s in sent if s["phase"] == "landing"]
+    held = [s for s in landing if s["z_m"] == landing[0]["z_m"]]
+    hover_s = (time_ns(held[-1]["host_send_time"]) - time_ns(lost["host_send_time"])) / 1e9
+    last = trajectory.iloc[-1]
+    return {
+        "fault": "gamepad gone mid-flight",
+        "logged": sum("gamepad lost while flying" in t for t in log_texts(path)),
+        "hover_s": round(hover_s, 2),
+        "flown_on": int(any(s["phase"] == "flying" for s in sent[sent.index(lost) :])),
+        "yaw_after_dps": max(abs(float(s["yaw_rate_dps"])) for s in landing),
+        "down_and_off": bool(last["z_m"] < 0.05 and not last["motors_on"]),
+        "crashes": int((events["kind"] == "crash").sum()),
+        "level_out_s": "-",
+        "motors_off_s": "-",
+    }
+
+
+def _recorder_killed(root: Path) -> dict[str, object]:
+    """``record --pilot autopilot`` flying, then kill -9: the watchdog levels, then stops it."""
+    emulator = start_emulator(root, *PILOT_EMULATOR, "--start-on-connect")
+    recorder = start_recorder(
+        emulator, root / "sessions", "--name", "killed", "--pilot", "autopilot",
+        "--meta", "emulator.time_scale=1",
+    )  # fmt: skip
+    with flying(emulator, recorder):
+        wait_until_recording(recorder, root / "sessions" / "killed.mcap.part", 90)
+        time.sleep(FLY_BEFORE_KILL_S)
+        recorder.kill()
+        recorder.wait(10)
+        time.sleep(WATCHDOG_OFF_S + 1.0)
+        assert emulator.stop() == 0, emulator.log_tail()
+    setpoints = pd.read_parquet(emulator.truth / "setpoints.parquet")
+    trajectory = pd.read_parquet(emulator.truth / "trajectory.parquet")
+    events = pd.read_parquet(emulator.truth / "events.parquet")
+    last_ns = int(setpoints[setpoints["port"].isin([3, 7])]["t_ns"].max())
+    after = events[events["t_ns"] > last_ns]
+    state = after[after["kind"] == "state"]
+    level = state[state["detail"].str.endswith("warning_level_out")]["t_ns"]
+    off = after[(after["kind"] == "motors") & (after["detail"] == "off")]["t_ns"]
+    was = trajectory[trajectory["t_ns"] <= last_ns].iloc[-1]
+    last = trajectory.iloc[-1]
+    return {
+        "fault": "recorder killed mid-flight",
+        "logged": "-",
+        "hover_s": "-",
+        "flown_on": "-",
+        "yaw_after_dps": "-",
+        "flying_when_killed": bool(was["state"] == "flying" and was["z_m"] > 0.2),
+        "down_and_off": bool(last["z_m"] < 0.05 and not last["motors_on"]),
+        "crashes": int((events["kind"] == "crash").sum()),
+        "level_out_s": round((int(level.iloc[0]) - last_ns) / 1e9, 3) if len(level) else "never",
+        "motors_off_s": round((int(off.iloc[0]) - last_ns) / 1e9, 3) if len(off) else "never",
+    }
+
+
+@pytest.mark.slow
+def test_pilot_fault_rows(tmp_path: Path) -> None:
+    gone = _gamepad_gone(tmp_path / "gamepad")
+    killed = _recorder_killed(tmp_path / "killed")
+    rows = [{k: r.get(k, "-") for k in (*gone, "flying_when_killed")} for r in (gone, killed)]
+    print("\n" + _markdown(rows))
+    # gone: logged, hovered hover_before_land_s (one control period either way), landed
+    assert gone["logged"] == 1 and gone["flown_on"] == 0 and gone["yaw_after_dps"] == 0, gone
+    assert float(str(gone["hover_s"])) == pytest.approx(1.0, abs=0.03), gone
+    assert gone["down_and_off"] and gone["crashes"] == 0, gone
+    # killed: the firmware's watchdog, at the supervisor's 25 Hz: level at 0.5 s, off at 2 s
+    assert killed["flying_when_killed"], killed
+    level_s, off_s = float(str(killed["level_out_s"])), float(str(killed["motors_off_s"]))
+    assert WATCHDOG_LEVEL_S <= level_s <= WATCHDOG_LEVEL_S + SUPERVISOR_PERIOD_S, killed
+    assert WATCHDOG_OFF_S <= off_s <= WATCHDOG_OFF_S + SUPERVISOR_PERIOD_S, killed
+    assert killed["down_and_off"], killed
