@@ -17,7 +17,14 @@ from mcap.reader import make_reader
 from collector.errors import RecordingError
 from collector.mcap_sink import READ_ERRORS, read_problem
 from formats.mcap_chunks import damaged_chunks
-from schemas.topics import CAMERA_FRAME, COLLECTOR_LOG, SCHEMA_LOG, STM32_PREFIX, SYNC_MATCH
+from schemas.topics import (
+    CAMERA_FRAME,
+    COLLECTOR_LOG,
+    META_SYNC,
+    SCHEMA_LOG,
+    STM32_PREFIX,
+    SYNC_MATCH,
+)
 
 GAP_FACTOR = 5  # an interval this many median intervals or more is a gap...
 GAP_MIN_NS = 50_000_000  # ...and at least 50 ms
@@ -56,6 +63,7 @@ class Inspection:
     # the same kinds, once a link's data had ended for good: the frame in flight when the camera
     # stream ended, the link-loss lines after its last message (the end, not a stream anomaly)
     stream_end: dict[str, int] = field(default_factory=dict)
+    sync: str = "none"  # how /sync/match was made: gpio_tick | host_clock | none
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=1)
@@ -155,7 +163,17 @@ def inspect_stream(stream: IO[bytes], path: str) -> Inspection:
         metadata=metadata,
         anomalies=dict(sorted(anomalies.items())),
         stream_end=dict(sorted(stream_end.items())),
+        sync=sync_method(metadata),
     )
+
+
+def sync_method(metadata: dict[str, dict[str, str]]) -> str:
+    """``gpio_tick`` or ``host_clock`` (recordings made before say no method: the GPIO tick),
+    ``none`` without a ``sync`` record."""
+    record = metadata.get(META_SYNC)
+    if record is None:
+        return "none"
+    return record.get("method", "gpio_tick")
 
 
 class _LinkEnds:
@@ -260,6 +278,9 @@ def format_inspection(result: Inspection) -> list[str]:
     if result.stream_end:
         lines.append("after a link's last data (the end of its stream, not anomalies):")
         lines += [f"  {kind}: {n}" for kind, n in result.stream_end.items()]
+    sync = result.metadata.get(META_SYNC, {})
+    bound = sync.get("uncertainty_p99_ms")
+    lines.append(f"sync: {result.sync}" + (f" (uncertainty p99 {bound} ms)" if bound else ""))
     lines.append("metadata:" + ("" if result.metadata else " none"))
     for name, record in result.metadata.items():
         lines.append(f"  {name}:")

@@ -30,6 +30,7 @@ NINA_WRITE_NS = 200_000
 FIRST_CAPTURE_NS = 40_000_000  # after the reset pulse: the GAP8 starts capturing after sync
 NEVER_NS = 1 << 62
 BOOT_FOOTER_DELAY_NS = 1_000_000  # a reset GAP8 re-sends header and footer this soon
+CPX_RESTART_NS = 200_000  # the CPX streamer's last send -> the camera started again
 
 
 @dataclass(frozen=True, slots=True)
@@ -216,6 +217,8 @@ class Gap8:
         end_ns = writes[-1][0] if writes else latch_ns
         jitter = int(self._rng.normal(0.0, 1.5e6))
         self._next_capture_ns = max(start_ns + self._period_ns + jitter, end_ns + 1_000_000)
+        if config.protocol is CameraProtocol.CPX:  # the streamer captures again at once
+            self._next_capture_ns = end_ns + CPX_RESTART_NS
         stall = self.config.stall_at_ns
         if 0 <= stall <= self._next_capture_ns and start_ns < stall + self.config.stall_ns:
             self._next_capture_ns = max(self._next_capture_ns, stall + self.config.stall_ns)

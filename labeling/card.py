@@ -6,6 +6,7 @@ from __future__ import annotations
 import hashlib
 import json
 import string
+from collections import Counter
 from collections.abc import Mapping
 from datetime import UTC, datetime
 from importlib import metadata as importlib_metadata
@@ -124,6 +125,14 @@ def _baseline_table(result: Baselines) -> str:
     return "\n".join(lines)
 
 
+def _sync_note(outcome: BuildOutcome) -> str:
+    """Which sync each recording had (docs/benchmarks.md: the accuracy of each)."""
+    methods = Counter(a.sync for a in outcome.acquisitions)
+    names = {"gpio_tick": "the GPIO tick", "host_clock": "the fitted host clock (no tick)"}
+    parts = [f"{n} by {names.get(m, m)}" for m, n in sorted(methods.items())]
+    return "Sync: " + ", ".join(parts) + "."
+
+
 def _acquisition_table(outcome: BuildOutcome, acq_split: dict[str, list[str]]) -> str:
     lines = [
         (
@@ -237,6 +246,7 @@ def write_card_and_manifest(
                 "sha256": a.sha256,
                 "size_bytes": a.size_bytes,
                 "emulated": a.emulated,
+                "sync": a.sync,
                 "characteristics": a.characteristics.to_metadata(),
                 "frames_recorded": a.report.n_frames,
                 "unmatched": a.report.n_unmatched,
@@ -278,7 +288,8 @@ def write_card_and_manifest(
     n_emulated = sum(a.emulated for a in outcome.acquisitions)
     source_note = (
         f"Source: {n_emulated} emulated and {len(outcome.acquisitions) - n_emulated} real "
-        "acquisitions (the `emulator` metadata record of each recording says which)."
+        "acquisitions (the `emulator` metadata record of each recording says which). "
+        + _sync_note(outcome)
     )
     side = config.augment.crop_size_px
     storage_note = (

@@ -13,6 +13,7 @@ from numpy.typing import NDArray
 
 from collector.sync.model import (
     CTRL_YAW_VAR,
+    GPIO_TICK_UNCERTAINTY_NS,
     POSE_VARS,
     RANGE_VAR,
     STATUS_VAR,
@@ -107,6 +108,8 @@ class SyncMatch:
     yaw_deg: float | None = None
     state_epoch: int | None = None  # the STM32 epoch of state_tick, t_state_ns and t_exposure_ns
     reason: str | None = None  # why it is unmatched
+    method: str | None = "gpio_tick"  # how it was matched: gpio_tick | host_clock
+    uncertainty_ns: int | None = None  # estimated σ of t_exposure_ns (device ns)
 
     def to_json(self) -> dict[str, Any]:
         """The message as a JSON object: unknown (None) fields absent, the host time a
@@ -214,6 +217,7 @@ def match_epoch(
                 z_m=_float_or_none(series[POSE_VARS[2]][j]),
                 yaw_deg=_float_or_none(series[POSE_VARS[3]][j]),
                 state_epoch=ep.index,
+                uncertainty_ns=GPIO_TICK_UNCERTAINTY_NS,
             )
         )
     return out

@@ -17,6 +17,9 @@ from collector.sync.latency import LatencyEstimate
 from collector.sync.offset import OffsetDecision, OffsetRule
 from schemas.wire import TICK_PERIOD_NS, LogBlockSpec
 
+# a frame and a sample each placed somewhere in their 15 ms tick: the bound, σ = P·√(2/12)
+GPIO_TICK_UNCERTAINTY_NS = round(TICK_PERIOD_NS * math.sqrt(2 / 12))
+
 I64 = NDArray[np.int64]
 F64 = NDArray[np.float64]
 
@@ -102,6 +105,8 @@ class SyncSummary:
 
     def to_metadata(self) -> dict[str, str]:
         return {
+            "method": "gpio_tick",
+            "uncertainty_p99_ms": f"{GPIO_TICK_UNCERTAINTY_NS / 1e6:.2f}",
             "tick_period_ns": f"{self.tick_period_ns:.1f}",
             "drift_ppm": f"{self.drift_ppm:.1f}",
             "sample_jitter_ns": f"{self.sample_jitter_ns:.0f}",

@@ -6,11 +6,15 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping, Sequence
 
+import numpy as np
+
 from collector.errors import SyncError
 from collector.matching import FrameEvent, MatchMessage, StateSample
 from collector.sync import SyncConfig, SyncEngine
+from collector.sync.host_clock import METHOD, synchronise_host_clock
 from collector.sync.image_motion import ImageMotion
 from collector.sync.match import SyncMatch
+from collector.sync.model import FrameTable, StateTable
 from schemas.topics import META_EMULATOR
 from schemas.wire import LogBlockSpec
 
@@ -63,11 +67,89 @@ class RecorderMatcher:
         return self.engine.summary().to_metadata()
 
 
+class HostClockMatcher:
+    """A CPX stream's matcher (no tick): keeps every sample and frame, matches at ``finish``
+    on the fitted host↔STM32 clock (:mod:`collector.sync.host_clock`)."""
+
+    def __init__(self, blocks: Sequence[LogBlockSpec], config: SyncConfig) -> None:
+        self.blocks = tuple(blocks)
+        self.config = config
+        self._motion = ImageMotion()
+        self._states: dict[str, list[tuple[int, int, Mapping[str, float | int]]]] = {
+            spec.name: [] for spec in self.blocks
+        }
+        self._frames: list[tuple[int, int, bool, int, int, float]] = []
+        self._metadata: dict[str, str] = {"method": METHOD}
+
+    def add_state(self, sample: StateSample) -> Sequence[MatchMessage]:
+        if sample.block in self._states:
+            self._states[sample.block].append(
+                (sample.tick_raw, sample.host_receive_ns, sample.values)
+            )
+        return ()
+
+    def add_frame(self, frame: FrameEvent) -> Sequence[MatchMessage]:
+        self._motion.shift_px(frame.jpeg)
+        mean = self._motion.mean_linear if frame.jpeg else math.nan
+        self._frames.append(
+            (
+                frame.seq,
+                frame.host_receive_ns,
+                frame.status == "ok",
+                frame.host_first_byte_ns,
+                len(frame.jpeg),
+                mean,
+            )
+        )
+        return ()
+
+    def finish(self) -> Sequence[MatchMessage]:
+        f = self._frames
+        frames = FrameTable(
+            seq=np.asarray([r[0] for r in f], dtype=np.int64),
+            tick=np.full(len(f), -1, dtype=np.int64),
+            host_ns=np.asarray([r[1] for r in f], dtype=np.int64),
+            shift_px=np.full(len(f), math.nan),
+            ok=np.asarray([r[2] for r in f], dtype=np.bool_),
+            first_byte_ns=np.asarray([r[3] for r in f], dtype=np.int64),
+            size_bytes=np.asarray([r[4] for r in f], dtype=np.int64),
+            mean_linear=np.asarray([r[5] for r in f], dtype=np.float64),
+        )
+        states = []
+        for spec in self.blocks:
+            rows = self._states[spec.name]
+            values = {
+                v: np.asarray([float(r[2].get(v, math.nan)) for r in rows], dtype=np.float64)
+                for v in spec.variables
+            }
+            states.append(
+                StateTable(
+                    spec,
+                    np.asarray([r[0] for r in rows], dtype=np.int64),
+                    np.asarray([r[1] for r in rows], dtype=np.int64),
+                    values,
+                )
+            )
+        result = synchronise_host_clock(frames, states, self.config)
+        self._metadata = result.metadata
+        return [to_message(m) for m in result.matches]
+
+    def metadata(self) -> Mapping[str, str]:
+        return self._metadata
+
+
 def recorder_matcher(
     blocks: Sequence[LogBlockSpec], metadata: Mapping[str, Mapping[str, str]]
 ) -> RecorderMatcher:
     """The matcher ``record`` uses: default settings, the emulator's time scale if recorded."""
     return RecorderMatcher(blocks, matcher_config(metadata))
+
+
+def host_clock_matcher(
+    blocks: Sequence[LogBlockSpec], metadata: Mapping[str, Mapping[str, str]]
+) -> HostClockMatcher:
+    """The matcher ``record --camera-protocol cpx`` uses (no tick to match on)."""
+    return HostClockMatcher(blocks, matcher_config(metadata))
 
 
 def matcher_config(metadata: Mapping[str, Mapping[str, str]]) -> SyncConfig:

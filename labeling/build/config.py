@@ -72,6 +72,13 @@ class SplitConfig:
 
 
 @dataclass(frozen=True, slots=True)
+class SyncBoundConfig:
+    # refuse a recording whose /sync/match states a p99 uncertainty above this (None: any);
+    # the GPIO tick states 6.1 ms, the host clock what its fit found
+    max_uncertainty_ms: float | None = None
+
+
+@dataclass(frozen=True, slots=True)
 class OutputConfig:
     # Also store every row's network input decoded: a `pixels` column of crop_size_px^2 uint8
     # (originals centre-cropped as PULP-Dronet's CenterCrop does, copies as they are). A
@@ -88,6 +95,7 @@ class BuildConfig:
     augment: AugmentConfig = field(default_factory=AugmentConfig)
     split: SplitConfig = field(default_factory=SplitConfig)
     output: OutputConfig = field(default_factory=OutputConfig)
+    sync: SyncBoundConfig = field(default_factory=SyncBoundConfig)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready (enums as strings, tuples as lists), for the manifest."""
@@ -116,6 +124,7 @@ _SECTIONS: dict[str, type[Any]] = {
     "augment": AugmentConfig,
     "split": SplitConfig,
     "output": OutputConfig,
+    "sync": SyncBoundConfig,
 }
 
 

@@ -26,6 +26,7 @@ class LabelledAcquisition:
     frames: pd.DataFrame  # labeling.recordings.load.FRAME_COLUMNS + labels
     report: LabelReport
     files: dict[str, str]  # dataset-relative path -> sha256 of the files written (state log)
+    sync: str = "gpio_tick"  # how its frames were matched: gpio_tick | host_clock | none
 
 
 @dataclass(frozen=True, slots=True)

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +39,7 @@ from labeling.errors import DatasetError
 from labeling.recordings.jpegs import iter_jpegs
 from labeling.recordings.load import load_acquisition
 from schemas.acquisition import Characteristics
+from schemas.topics import META_SYNC
 
 MAX_JPEG_SIDE_PX = 4096  # the GAP8 sends 324 x 244; the dataset's width/height are int16
 
@@ -70,6 +73,7 @@ def label_acquisition(path: Path, config: BuildConfig, root: Path) -> LabelledAc
     """Phase 1: frame table and labels of one recording; its state log is written to
     ``root/states/`` here (it never travels between processes)."""
     acq = load_acquisition(path, with_states=True)
+    check_sync_bound(path, acq.metadata.get(META_SYNC, {}), config.sync.max_uncertainty_ms)
     frames, report = label_frames(acq.frames, config.collision, config.yaw, acq.overrides)
     frames.insert(0, "acquisition_id", acq.acquisition_id)
     states = acq.states if acq.states is not None else pd.DataFrame()
@@ -93,7 +97,26 @@ def label_acquisition(path: Path, config: BuildConfig, root: Path) -> LabelledAc
         frames=frames,
         report=report,
         files=files,
+        sync=acq.metadata.get(META_SYNC, {}).get("method", "gpio_tick")
+        if META_SYNC in acq.metadata
+        else "none",
     )
+
+
+def check_sync_bound(path: Path, sync: Mapping[str, str], bound_ms: float | None) -> None:
+    """Refuse a recording whose stated sync uncertainty (p99) exceeds ``bound_ms``."""
+    if bound_ms is None:
+        return
+    method = sync.get("method", "gpio_tick")
+    try:
+        stated = float(sync.get("uncertainty_p99_ms", "nan"))
+    except ValueError:
+        stated = math.nan
+    if not stated <= bound_ms:
+        raise DatasetError(
+            f"{str(path)!r}: its sync ({method}) states an uncertainty p99 of {stated:g} ms, "
+            f"above sync.max_uncertainty_ms = {bound_ms:g}; leave it out, or raise the bound"
+        )
 
 
 def _acquisition_rng(seed: int, acquisition_id: str) -> np.random.Generator:
