@@ -1,8 +1,6 @@
 """Pure. Sync without a GPIO tick (CPX): frames matched to states on a fitted host↔STM32 clock.
-
-Per STM32 epoch a robust line host = a + b·(tick·P) through the least-delayed log arrivals; device
-ns = time scale·(host − a); each frame's mid-exposure from the streamer's back-to-back loop.
-"""
+Per STM32 epoch a robust line host = a + b·(tick·P) through the least-delayed log arrivals;
+device ns = time scale·(host − a); mid-exposure from the streamer's back-to-back loop."""
 
 from __future__ import annotations
 
