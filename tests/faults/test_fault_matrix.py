@@ -273,6 +273,19 @@ def _fly_once(root: Path, index: int, name: str) -> tuple[Flight, float, str]:
     return Flight(name, acquisition, path, emulator.truth), up_sim_s, "".join(behind[-1:])
 
 
+def _one_sided_reboot(name: str) -> bool:
+    """A row whose flight after an STM32 reboot that keeps the link must be matched.
+
+    Its counter offset is placed on host times; with four flights sharing two cores the log
+    samples' host jitter reaches 20-40 ms and the offset is rightly refused, so these rows fly
+    alone, after the others.
+    """
+    faults = FAULTS[name]
+    return any(f.startswith("stm32_reboot_s=") for f in faults) and not any(
+        f.startswith("stm32_reboot_drops_link=") for f in faults
+    )
+
+
 def _quiet_start_s(name: str) -> float:
     """Wall seconds the next flight's start-up waits after this one's recorder is up.
 
@@ -469,10 +482,17 @@ def _selected() -> list[tuple[int, str]]:
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(900)  # ~5 min at load 6-9 (27 flights, start-ups serialised); default 300
+@pytest.mark.timeout(1200)  # ~7 min quiet (27 flights, start-ups serialised, reboots alone)
 def test_fault_matrix(tmp_path: Path) -> None:
+    selected = _selected()
+    alone = [item for item in selected if _one_sided_reboot(item[1])]
     with ThreadPoolExecutor(PARALLEL) as pool:
-        flights = list(pool.map(lambda item: _fly(tmp_path, *item), _selected(), timeout=900))
+        shared = [item for item in selected if item not in alone]
+        results = pool.map(lambda item: _fly(tmp_path, *item), shared, timeout=900)
+        flown = dict(zip(shared, results, strict=True))
+    # one at a time, with nothing else flying: their counter offsets are judged (>= 95 % matched)
+    flown |= {item: _fly(tmp_path, *item) for item in alone}
+    flights = [flown[item] for item in selected]
     sessions = tmp_path / "sessions"  # the flights' files (of their last try), for one build
     sessions.mkdir()
     for flight in flights:
@@ -519,8 +539,7 @@ def test_fault_matrix(tmp_path: Path) -> None:
         # the flight after a one-sided STM32 reboot is matched; after a reboot that drops the
         # link, or a GAP8 reset, the counter offset may be ambiguous, and then it is refused
         # (no match at all after it, which matched_wrongly above already holds to)
-        one_sided = "stm32 reboot" in str(row["fault"]) and "drops link" not in str(row["fault"])
-        if row["after_reboot"] != "-" and one_sided:
+        if row["after_reboot"] != "-" and _one_sided_reboot(str(row["fault"])):
             got, post = map(int, str(row["after_reboot"]).split("/"))
             assert post >= 10 and got >= 0.95 * post, row
         # most intact frames get matched (a matcher that gives up would pass everything else)
