@@ -17,6 +17,11 @@ first and last one is in it (JPEG CRC-32, tick); and the station's CPU seconds p
     .venv/bin/python benchmarks/bench_station.py                # latency 1x, 4x; headroom
     .venv/bin/python benchmarks/bench_station.py --quick        # 1x latency, one scale
     .venv/bin/python benchmarks/bench_station.py --latency-only # latency 1x, 4x
+    .venv/bin/python benchmarks/bench_station.py --quick --latency-only \
+        --variants "" FRUSTUM_PERIOD_S=inf PLOT_PERIOD_S=1  # 1x, one run per console variant
+
+A variant sets float constants of the station's console module (``_station_variant.py``); the
+bare-page baseline runs once per scale, on the first variant's pictures.
 """
 
 from __future__ import annotations
@@ -82,9 +87,15 @@ WATCH_JS = """() => {
 }"""
 
 
+VARIANT = ROOT / "benchmarks" / "_station_variant.py"
+
+
 class Station:
-    def __init__(self, emulator: emulated.EmulatorProcess, out: Path, scale: float) -> None:
-        command = [*emulated.dronet_command(), "collect", "--out", str(out), "--port", "0"]
+    def __init__(
+        self, emulator: emulated.EmulatorProcess, out: Path, scale: float, variant: str = ""
+    ) -> None:
+        program = [sys.executable, str(VARIANT), variant] if variant else emulated.dronet_command()
+        command = [*program, "collect", "--out", str(out), "--port", "0"]
         command += ["--radio", emulator.radio_uri, "--camera", emulator.camera_uri]
         command += ["--meta", f"emulator.time_scale={scale:g}", "--connect-timeout", "30"]
         self.proc = subprocess.Popen(
@@ -150,13 +161,16 @@ def _record(page: Any, seconds: float) -> None:
     page.get_by_role("button", name="Keep").click()
 
 
-def latency(tmp: Path, browser: Any, scale: float, seconds: float) -> dict[str, Any]:
+def latency(
+    tmp: Path, browser: Any, scale: float, seconds: float, variant: str = ""
+) -> dict[str, Any]:
     """Station: the emulator's frame received (the MCAP's log time) -> painted in Chromium."""
+    name = f"{scale:g}x-{zlib.crc32(variant.encode()):08x}"
     emulator = emulated.start_emulator(
-        ["--time-scale", f"{scale:g}"], tmp / f"lat{scale:g}.truth", tmp / f"lat{scale:g}.log"
+        ["--time-scale", f"{scale:g}"], tmp / f"lat{name}.truth", tmp / f"lat{name}.log"
     )
-    session = tmp / f"latency-{scale:g}x"
-    station = Station(emulator, session, scale)
+    session = tmp / f"latency-{name}"
+    station = Station(emulator, session, scale, variant)
     try:
         page = browser.new_page(viewport={"width": 1400, "height": 900})
         page.goto(station.url)
@@ -170,8 +184,8 @@ def latency(tmp: Path, browser: Any, scale: float, seconds: float) -> dict[str, 
         emulator.stop()
     images = _images(next(session.glob("acq-*.mcap")))
     span_s = (images[-1][1] - images[0][1]) / 1e9 if len(images) > 1 else seconds
-    return {"time_scale": scale, "path": "station", **_figures(_unique(images), shown, span_s),
-            "jpegs": images}  # fmt: skip
+    return {"time_scale": scale, "path": "station", "variant": variant or "as is",
+            **_figures(_unique(images), shown, span_s), "jpegs": images}  # fmt: skip
 
 
 def baseline(browser: Any, images: list[tuple[int, int, bytes]], fps: float) -> dict[str, Any]:
@@ -292,6 +306,9 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=30.0, help="wall s per latency run")
     parser.add_argument("--wall-s", type=float, default=20.0, help="wall s per headroom run")
     parser.add_argument("--scales", type=float, nargs="*", default=[10.0, 20.0, 30.0])
+    parser.add_argument(
+        "--variants", nargs="*", default=[""], help="console constants per run, NAME=V,..."
+    )
     args = parser.parse_args()
     from playwright.sync_api import sync_playwright
 
@@ -300,14 +317,18 @@ def main() -> None:
         tmp = Path(tmp_name)
         browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
         for scale in (1.0,) if args.quick else (1.0, 4.0):
-            row = latency(tmp, browser, scale, args.seconds)
-            jpegs = row.pop("jpegs")
-            base = baseline(browser, jpegs, 10.0 * scale)
-            row["baseline"] = base
-            if row["p50_ms"] is not None and base["p50_ms"] is not None:
-                row["station_over_baseline_p50_ms"] = row["p50_ms"] - base["p50_ms"]
-            results["latency"].append(row)
-            print(json.dumps(row), flush=True)
+            base: dict[str, Any] | None = None
+            for variant in args.variants:
+                row = latency(tmp, browser, scale, args.seconds, variant)
+                jpegs = row.pop("jpegs")
+                if base is None:
+                    base = baseline(browser, jpegs, 10.0 * scale)
+                    print(json.dumps(base), flush=True)
+                row["baseline"] = base
+                if row["p50_ms"] is not None and base["p50_ms"] is not None:
+                    row["station_over_baseline_p50_ms"] = row["p50_ms"] - base["p50_ms"]
+                results["latency"].append(row)
+                print(json.dumps(row), flush=True)
         for scale in [] if args.latency_only else args.scales[:1] if args.quick else args.scales:
             for console in (False, True):
                 row = headroom(tmp, browser, scale, args.wall_s, console)
